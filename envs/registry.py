@@ -1,0 +1,118 @@
+"""Name → environment registry behind `envs.make`.
+
+Entries are imported lazily ("module:factory") so that importing `envs` stays cheap and
+an optional environment family (the Brax physics tasks, the highway simulator) only
+pays its import cost when it is asked for.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib
+from typing import Any, Callable
+
+from brax.envs import base as brax_base
+from brax.envs.wrappers import training as brax_training
+
+
+@dataclasses.dataclass(frozen=True)
+class EnvSpec:
+    """How to build one named environment.
+
+    Attributes:
+      factory: "module:callable" returning an (un-time-limited) `brax.envs.Env`.
+      episode_length: the time limit k_M; reaching it is a *truncation*, not a termination.
+      kwargs: default keyword arguments for the factory, overridable in `make`.
+    """
+
+    factory: str
+    episode_length: int
+    kwargs: tuple[tuple[str, Any], ...] = ()
+
+
+_BRAX_NAMES = (
+    "ant",
+    "halfcheetah",
+    "hopper",
+    "humanoid",
+    "humanoidstandup",
+    "inverted_pendulum",
+    "inverted_double_pendulum",
+    "pusher",
+    "reacher",
+    "swimmer",
+    "walker2d",
+)
+
+_REGISTRY: dict[str, EnvSpec] = {
+    "pendulum": EnvSpec("envs.pendulum:Pendulum", 200),
+    "mountain_car_continuous": EnvSpec("envs.mountain_car:MountainCarContinuous", 999),
+    "inverted_pendulum_swingup": EnvSpec("envs.swingup:make_swingup", 1000),
+    "highway_overtaking": EnvSpec("envs.highway.scenarios:make_overtaking", 600),
+    "highway_driving": EnvSpec("envs.highway.scenarios:make_driving", 5000),
+    **{
+        name: EnvSpec("envs.brax_envs:make_brax", 1000, (("name", name),))
+        for name in _BRAX_NAMES
+    },
+}
+
+
+def registered_names() -> tuple[str, ...]:
+    """All names accepted by `make`, sorted."""
+    return tuple(sorted(_REGISTRY))
+
+
+def get_spec(name: str) -> EnvSpec:
+    """The `EnvSpec` of `name`; unknown names raise a `ValueError` listing the valid ones."""
+    if name not in _REGISTRY:
+        valid = ", ".join(registered_names())
+        raise ValueError(f"unknown env {name!r}; valid names are: {valid}")
+    return _REGISTRY[name]
+
+
+def _resolve(factory: str) -> Callable[..., brax_base.Env]:
+    module_name, attr = factory.split(":")
+    return getattr(importlib.import_module(module_name), attr)
+
+
+def make(
+    name: str, *, episode_length: int | None = None, **overrides: Any
+) -> brax_base.Env:
+    """Build environment `name` as a `brax.envs.Env` with its time limit applied.
+
+    The returned env is wrapped in brax's `EpisodeWrapper`, so reaching the time limit
+    sets `done = 1` and `info['truncation'] = 1`; a true termination has
+    `done = 1, truncation = 0`. It is a single (unbatched) instance: `vmap` it, or wrap it
+    with `brax.envs.wrappers.training.VmapWrapper`.
+
+    Args:
+      name: one of `registered_names()`.
+      episode_length: override the time limit k_M (steps); defaults to the env's own.
+      **overrides: keyword arguments for the env's constructor (e.g. `backend="mjx"`).
+
+    Returns:
+      The time-limited environment.
+    """
+    spec = get_spec(name)
+    length = spec.episode_length if episode_length is None else int(episode_length)
+    if length <= 0:
+        raise ValueError(f"episode_length must be a positive number of steps, got {length}")
+    kwargs = {**dict(spec.kwargs), **overrides}
+    env = _resolve(spec.factory)(**kwargs)
+    return brax_training.EpisodeWrapper(env, episode_length=length, action_repeat=1)
+
+
+def action_bounds(env: brax_base.Env) -> tuple[Any, Any]:
+    """(low, high) of the env's action box, in the env's own units.
+
+    Envs may define an `action_bounds` attribute (brax wrappers forward attribute
+    lookups to the wrapped env); Brax physics envs without one take [-1, 1].
+    """
+    import numpy as np
+
+    bounds = getattr(env, "action_bounds", None)
+    if bounds is None:
+        ones = np.ones(env.action_size, dtype=np.float32)
+        return -ones, ones
+    low, high = bounds
+    return np.asarray(low, np.float32), np.asarray(high, np.float32)
