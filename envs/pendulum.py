@@ -71,10 +71,14 @@ class Pendulum(Env):
         th, thdot = physics.theta, physics.theta_dot
         u = jnp.clip(action[0], -self.max_torque, self.max_torque)
         costs = angle_normalize(th) ** 2 + 0.1 * thdot**2 + 0.001 * u**2
-        new_thdot = thdot + (
-            3 * self.g / (2 * self.length) * jnp.sin(th)
-            + 3.0 / (self.mass * self.length**2) * u
-        ) * self.dt
+        new_thdot = (
+            thdot
+            + (
+                3 * self.g / (2 * self.length) * jnp.sin(th)
+                + 3.0 / (self.mass * self.length**2) * u
+            )
+            * self.dt
+        )
         new_thdot = jnp.clip(new_thdot, -self.max_speed, self.max_speed)
         new_th = th + new_thdot * self.dt
         new_physics = PendulumPhysics(new_th, new_thdot)

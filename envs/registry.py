@@ -9,7 +9,8 @@ from __future__ import annotations
 
 import dataclasses
 import importlib
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 from brax.envs import base as brax_base
 from brax.envs.wrappers import training as brax_training
@@ -50,10 +51,7 @@ _REGISTRY: dict[str, EnvSpec] = {
     "inverted_pendulum_swingup": EnvSpec("envs.swingup:make_swingup", 1000),
     "highway_overtaking": EnvSpec("envs.highway.scenarios:make_overtaking", 600),
     "highway_driving": EnvSpec("envs.highway.scenarios:make_driving", 5000),
-    **{
-        name: EnvSpec("envs.brax_envs:make_brax", 1000, (("name", name),))
-        for name in _BRAX_NAMES
-    },
+    **{name: EnvSpec("envs.brax_envs:make_brax", 1000, (("name", name),)) for name in _BRAX_NAMES},
 }
 
 
@@ -75,9 +73,7 @@ def _resolve(factory: str) -> Callable[..., brax_base.Env]:
     return getattr(importlib.import_module(module_name), attr)
 
 
-def make(
-    name: str, *, episode_length: int | None = None, **overrides: Any
-) -> brax_base.Env:
+def make(name: str, *, episode_length: int | None = None, **overrides: Any) -> brax_base.Env:
     """Build environment `name` as a `brax.envs.Env` with its time limit applied.
 
     The returned env is wrapped in brax's `EpisodeWrapper`, so reaching the time limit

@@ -1,0 +1,90 @@
+"""The Brax physics tasks by their Brax names, with a measured default backend each.
+
+`make_brax(name)` returns `brax.envs.get_environment(name, backend=...)` in a thin
+wrapper that adds `action_bounds`. Every Brax task takes agent actions in [-1, 1]:
+`humanoid`, `humanoidstandup`, `inverted_pendulum` and `pusher` rescale [-1, 1] onto
+their actuators' `ctrl_range` inside `step`; all the others pass the action straight to
+actuators whose `ctrl_range` is [-1, 1]. The physics pipelines clip to `ctrl_range`, so
+[-1, 1] is exactly the box with full authority (a larger box only saturates).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import brax.envs
+import numpy as np
+from brax.envs.base import Env, PipelineEnv, Wrapper
+
+BACKENDS = ("generalized", "positional", "spring", "mjx")
+
+# Default backend per env: the one with the most env-steps/s at 64 vmapped envs in
+# `python -m benchmarks.env_throughput` (jit of a 100-step lax.scan, compile excluded),
+# measured on the 2-core CPU dev container (JAX 0.10.2, Brax 0.14.2, MuJoCo 4.0.1).
+# The numbers are in the README's benchmark section.
+DEFAULT_BACKENDS: dict[str, str] = {
+    "ant": "generalized",
+    "halfcheetah": "generalized",
+    "hopper": "generalized",
+    "humanoid": "generalized",
+    "humanoidstandup": "generalized",
+    "inverted_pendulum": "generalized",
+    "inverted_double_pendulum": "generalized",
+    "pusher": "generalized",
+    "reacher": "generalized",
+    "swimmer": "generalized",
+    "walker2d": "generalized",
+    "inverted_pendulum_swingup": "generalized",
+}
+
+# Tasks whose `step` maps an action in [-1, 1] onto the actuator ctrl_range itself.
+_RESCALED_IN_STEP = frozenset({"humanoid", "humanoidstandup", "inverted_pendulum", "pusher"})
+
+
+def default_backend(name: str) -> str:
+    """The measured-fastest backend for `name` (see `DEFAULT_BACKENDS`)."""
+    if name not in DEFAULT_BACKENDS:
+        raise ValueError(f"no default backend for {name!r}; known: {sorted(DEFAULT_BACKENDS)}")
+    return DEFAULT_BACKENDS[name]
+
+
+def brax_action_bounds(name: str, env: PipelineEnv) -> tuple[np.ndarray, np.ndarray]:
+    """(low, high) of the action box that `env.step` accepts with full authority."""
+    ones = np.ones((env.action_size,), dtype=np.float32)
+    if name in _RESCALED_IN_STEP:
+        return -ones, ones
+    ctrl_range = np.asarray(env.sys.actuator.ctrl_range, dtype=np.float32)
+    low = np.where(np.isfinite(ctrl_range[:, 0]), ctrl_range[:, 0], -ones)
+    high = np.where(np.isfinite(ctrl_range[:, 1]), ctrl_range[:, 1], ones)
+    return low.astype(np.float32), high.astype(np.float32)
+
+
+class BraxEnv(Wrapper):
+    """A Brax task with its `action_bounds` attached; steps and resets are unchanged."""
+
+    def __init__(self, env: Env, name: str, action_bounds: tuple[np.ndarray, np.ndarray]):
+        super().__init__(env)
+        self.name = name
+        self._action_bounds = action_bounds
+
+    @property
+    def action_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        return self._action_bounds
+
+
+def make_brax(name: str, backend: str | None = None, **kwargs: Any) -> BraxEnv:
+    """The Brax task `name` (un-time-limited; `envs.make` adds the time limit).
+
+    Args:
+      name: a Brax environment name, e.g. "hopper".
+      backend: one of `BACKENDS`; defaults to `default_backend(name)`.
+      **kwargs: forwarded to the Brax env's constructor (e.g. `n_frames`).
+
+    Returns:
+      The env, with an `action_bounds` attribute.
+    """
+    backend = default_backend(name) if backend is None else backend
+    if backend not in BACKENDS:
+        raise ValueError(f"unknown backend {backend!r}; valid backends are: {BACKENDS}")
+    env = brax.envs.get_environment(name, backend=backend, **kwargs)
+    return BraxEnv(env, name, brax_action_bounds(name, env))

@@ -1,0 +1,107 @@
+"""TD3 critic loss and the STD3 actor loss, eq. (6)."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import NamedTuple
+
+import chex
+import jax
+import jax.numpy as jnp
+from flax import linen as nn
+
+from std3_jax import roughness
+from std3_jax.buffer import Transition
+from std3_jax.variants import HyperParams
+
+Params = chex.ArrayTree
+
+
+class ActorLossInfo(NamedTuple):
+    """Parts of the actor loss, for logging."""
+
+    q_value: jax.Array  # E[Q₁(s, μ(s))]
+    smoothness_penalty: jax.Array  # R_smooth of the selected regulariser
+    spatial_penalty: jax.Array  # CAPS spatial term (0 unless enabled)
+
+
+class Losses(NamedTuple):
+    critic_loss: Callable[..., tuple[jax.Array, jax.Array]]
+    actor_loss: Callable[..., tuple[jax.Array, ActorLossInfo]]
+
+
+def make_losses(
+    actor: nn.Module,
+    critic: nn.Module,
+    roughness_weights: jax.Array,
+    *,
+    with_next_action: bool = True,
+    with_spatial: bool = False,
+) -> Losses:
+    """Bind the networks and the roughness norm P into the TD3/STD3 loss closures.
+
+    Args:
+      actor: μ(s; θ_μ), outputs in [−1, 1]^A.
+      critic: twin Q(s, a; θ_Q), outputs [..., 2].
+      roughness_weights: diagonal of P in the agent's action units (ρ of eq. 4).
+      with_next_action: compute μ(s_{t+1}) for the S/C regularisers; False compiles the
+        plain TD3 actor loss (no extra forward pass).
+      with_spatial: compute the CAPS spatial term.
+    """
+    rho = jax.vmap(roughness.immediate_roughness, in_axes=(0, 0, None))
+
+    def critic_loss(
+        critic_params: Params,
+        target_actor_params: Params,
+        target_critic_params: Params,
+        batch: Transition,
+        hp: HyperParams,
+        key: jax.Array,
+    ) -> tuple[jax.Array, jax.Array]:
+        """L_Q = Σ_i E[(Q_i(s_t, a_t) − y_t)²], y_t = r_t + γ(1 − term) min_j Q'_j(s', ã')."""
+        noise = hp.target_noise * jax.random.normal(key, batch.action.shape)
+        noise = jnp.clip(noise, -hp.target_noise_clip, hp.target_noise_clip)
+        next_action = jnp.clip(actor.apply(target_actor_params, batch.next_obs) + noise, -1, 1)
+        next_q = jnp.min(critic.apply(target_critic_params, batch.next_obs, next_action), -1)
+        target = batch.reward + hp.gamma * (1.0 - batch.terminated) * next_q
+        target = jax.lax.stop_gradient(target)
+        q = critic.apply(critic_params, batch.obs, batch.action)
+        chex.assert_shape(q, (*batch.reward.shape, 2))
+        loss = jnp.sum(jnp.mean(jnp.square(q - target[:, None]), axis=0))
+        return loss, jnp.mean(q)
+
+    def actor_loss(
+        actor_params: Params,
+        critic_params: Params,
+        batch: Transition,
+        hp: HyperParams,
+        smoothing_weight: jax.Array,
+        key: jax.Array,
+    ) -> tuple[jax.Array, ActorLossInfo]:
+        """L_μ,smooth = −E[Q₁(s, μ(s))] + λ_s R_smooth, eq. (6).
+
+        R_smooth = E[ρ(a_t, μ(s_{t+1}))] (supervised) or E[ρ(μ(s_t), μ(s_{t+1}))]
+        (contrastive), selected by the traced flags in `hp`; μ(s_t) is shared with L_μ.
+        """
+        batch_size = batch.obs.shape[0]
+        if with_next_action:
+            both = actor.apply(actor_params, jnp.concatenate([batch.obs, batch.next_obs]))
+            action, next_action = both[:batch_size], both[batch_size:]
+        else:
+            action = actor.apply(actor_params, batch.obs)
+        q_value = jnp.mean(critic.apply(critic_params, batch.obs, action)[..., 0])
+        loss = -q_value
+        penalty = jnp.float32(0.0)
+        if with_next_action:
+            supervised = jnp.mean(rho(batch.action, next_action, roughness_weights))
+            contrastive = jnp.mean(rho(action, next_action, roughness_weights))
+            penalty = hp.supervised * supervised + hp.contrastive * contrastive
+            loss = loss + smoothing_weight * penalty
+        spatial = jnp.float32(0.0)
+        if with_spatial:
+            perturbed = batch.obs + hp.spatial_sigma * jax.random.normal(key, batch.obs.shape)
+            spatial = jnp.mean(rho(action, actor.apply(actor_params, perturbed), roughness_weights))
+            loss = loss + hp.spatial_weight * spatial
+        return loss, ActorLossInfo(q_value, penalty, spatial)
+
+    return Losses(critic_loss=critic_loss, actor_loss=actor_loss)

@@ -1,0 +1,72 @@
+"""PNG plots of a run set: learning and roughness curves with seed bands, λ_s, action trace."""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+
+def _curves(rows: Sequence[dict[str, Any]], variant: str, column: str):
+    mine = [r for r in rows if r["variant"] == variant]
+    steps = sorted({int(r["step"]) for r in mine})
+    seeds = sorted({int(r["seed"]) for r in mine})
+    table = np.full((len(seeds), len(steps)), np.nan)
+    for r in mine:
+        table[seeds.index(int(r["seed"])), steps.index(int(r["step"]))] = float(r[column])
+    return np.array(steps), table
+
+
+def write_plots(
+    out_dir: str,
+    rows: Sequence[dict[str, Any]],
+    variants: Sequence[str],
+    action_traces: dict[str, np.ndarray],
+    env: str,
+) -> list[str]:
+    """Write learning_curves.png, roughness.png, smoothing_weight.png, actions.png."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    written = []
+    for column, fname, ylabel, log in [
+        ("eval_return", "learning_curves.png", "evaluation return", False),
+        ("eval_roughness", "roughness.png", "roughness ρ̃ (eq. 7)", True),
+        ("smoothing_weight", "smoothing_weight.png", "smoothing weight λ_s", False),
+    ]:
+        fig, ax = plt.subplots(figsize=(6, 4))
+        for variant in variants:
+            steps, table = _curves(rows, variant, column)
+            if not steps.size:
+                continue
+            mean = np.nanmean(table, axis=0)
+            ax.plot(steps, mean, label=variant)
+            ax.fill_between(steps, np.nanmin(table, 0), np.nanmax(table, 0), alpha=0.2)
+        ax.set_xlabel("environment steps")
+        ax.set_ylabel(ylabel)
+        if log:
+            ax.set_yscale("log")
+        ax.set_title(f"{env} (mean, band = min–max over seeds)")
+        ax.legend()
+        fig.tight_layout()
+        path = os.path.join(out_dir, fname)
+        fig.savefig(path, dpi=100)
+        plt.close(fig)
+        written.append(path)
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for variant, trace in action_traces.items():
+        ax.plot(np.asarray(trace)[:, 0], label=variant)
+    ax.set_xlabel("time step")
+    ax.set_ylabel("action (component 0, env units)")
+    ax.set_title(f"{env}: final evaluation episode, seed 0")
+    ax.legend()
+    fig.tight_layout()
+    path = os.path.join(out_dir, "actions.png")
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    written.append(path)
+    return written

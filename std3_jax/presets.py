@@ -1,0 +1,74 @@
+"""Per-environment presets: `paper` (Tables 1, 3, 4 and SPEC §2) and `quick` (CPU budget)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from std3_jax.config import TrainConfig
+
+PRESETS = ("paper", "quick")
+
+# SPEC §2 table: steps, γ, buffer, noise, and the adaptive thresholds (ρ_m, ρ_M). λ fix = 0.2,
+# (f_p1, λ_M) lin = (0.6, 0.4), λ_0 = 1e-4, λ_m = 1e-6, λ_M = 1, k_e = 5000, E = 5 everywhere.
+_PAPER: dict[str, dict[str, Any]] = {
+    "ant": dict(total_steps=1_000_000, gamma=0.98, buffer_size=200_000, rho_min=0.36, rho_max=0.4),
+    "hopper": dict(
+        total_steps=1_000_000, gamma=0.98, buffer_size=200_000, rho_min=0.04, rho_max=0.05
+    ),
+    "walker2d": dict(
+        total_steps=1_000_000, gamma=0.98, buffer_size=200_000, rho_min=0.16, rho_max=0.18
+    ),
+    "inverted_double_pendulum": dict(
+        total_steps=1_000_000, gamma=0.98, buffer_size=200_000, rho_min=0.08, rho_max=0.09
+    ),
+    "inverted_pendulum_swingup": dict(
+        total_steps=500_000, gamma=0.98, buffer_size=200_000, rho_min=0.08, rho_max=0.1
+    ),
+    "pendulum": dict(
+        total_steps=100_000, gamma=0.98, buffer_size=200_000, rho_min=0.08, rho_max=0.1
+    ),
+    "mountain_car_continuous": dict(
+        total_steps=500_000,
+        gamma=0.99,
+        buffer_size=1_000_000,
+        noise_type="ou",
+        exploration_noise=0.5,
+        ou_theta=0.15,
+        rho_min=0.004,
+        rho_max=0.005,
+    ),
+}
+_COMMON_PAPER = dict(
+    warmup_steps=10_000,
+    eval_every=5_000,
+    eval_episodes=5,
+    smoothing_weight=0.2,
+    f_p1=0.6,
+    lin_max_weight=0.4,
+    adapt_init_weight=1e-4,
+    adapt_min_weight=1e-6,
+    adapt_max_weight=1.0,
+)
+
+# Normalisation defaults chosen by measurement (README, "Normalisation on pendulum").
+_NORMALIZATION = {
+    "pendulum": dict(normalize_obs=True, normalize_reward=False),
+}
+
+# CPU-sized budgets that still show the method's effect.
+_QUICK: dict[str, dict[str, Any]] = {
+    "pendulum": dict(total_steps=15_000, warmup_steps=5_000, eval_every=1_000),
+}
+_QUICK_DEFAULT = dict(total_steps=30_000, warmup_steps=5_000, eval_every=5_000)
+
+
+def preset(env: str, name: str = "quick") -> TrainConfig:
+    """The resolved `TrainConfig` of preset `name` ("paper" or "quick") for `env`."""
+    if name not in PRESETS:
+        raise ValueError(f"unknown preset {name!r}; valid presets are: {', '.join(PRESETS)}")
+    values: dict[str, Any] = dict(_COMMON_PAPER)
+    values.update(_PAPER.get(env, {}))
+    values.update(_NORMALIZATION.get(env, {}))
+    if name == "quick":
+        values.update(_QUICK.get(env, _QUICK_DEFAULT))
+    return TrainConfig(env=env, **values)
