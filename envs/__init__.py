@@ -1,5 +1,5 @@
 """Environments for std3-jax, all behind the `brax.envs.Env` interface."""
 
-from envs.registry import EnvSpec, action_bounds, get_spec, make, registered_names
+from envs.registry import EnvSpec, action_bounds, get_spec, make, register, registered_names
 
-__all__ = ["EnvSpec", "action_bounds", "get_spec", "make", "registered_names"]
+__all__ = ["EnvSpec", "action_bounds", "get_spec", "make", "register", "registered_names"]

@@ -55,6 +55,13 @@ _REGISTRY: dict[str, EnvSpec] = {
 }
 
 
+def register(name: str, spec: EnvSpec) -> None:
+    """Add (or replace) environment `name`, e.g. a user's own brax `Env`."""
+    if not name or not isinstance(spec, EnvSpec):
+        raise ValueError("register(name, spec) needs a non-empty name and an EnvSpec")
+    _REGISTRY[name] = spec
+
+
 def registered_names() -> tuple[str, ...]:
     """All names accepted by `make`, sorted."""
     return tuple(sorted(_REGISTRY))

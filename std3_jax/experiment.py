@@ -68,11 +68,22 @@ def make_run_set(variants: str | Sequence[str], num_seeds: int, first_seed: int 
     return RunSet(parse_variants(variants), tuple(range(first_seed, first_seed + num_seeds)))
 
 
+MIN_RUN_AXIS = 2
+
+
 def initial_inputs(config: TrainConfig, run_set: RunSet) -> tuple[jax.Array, Any]:
     """Stacked PRNG keys and hyperparameters of the runs. Seed s uses `PRNGKey(s)` in every
-    variant, so variants start from the same networks and warm-up data."""
-    keys = jnp.stack([jax.random.PRNGKey(seed) for _, seed in run_set.runs])
-    hparams = stack([make_hyperparams(config, name) for name, _ in run_set.runs])
+    variant, so variants start from the same networks and warm-up data.
+
+    The run axis is padded (by repeating the last run) to at least `MIN_RUN_AXIS`: XLA
+    compiles a size-1 batch axis away, and the unbatched program may round differently
+    from the batched one on CPU. With the padding a run alone is bit for bit the same as
+    that run inside any larger run set. Padded runs are dropped from every output.
+    """
+    runs = list(run_set.runs)
+    runs += [runs[-1]] * max(0, MIN_RUN_AXIS - len(runs))
+    keys = jnp.stack([jax.random.PRNGKey(seed) for _, seed in runs])
+    hparams = stack([make_hyperparams(config, name) for name, _ in runs])
     return keys, hparams
 
 
@@ -111,10 +122,24 @@ def run(
     summary_best: int = 5,
     summary_last_fraction: float = 0.2,
     make_plots: bool = True,
+    max_chunks: int | None = None,
 ) -> dict[str, Any]:
     """Train all runs of `variants` × `seeds` in one compiled program; write `out_dir`.
 
-    Returns the summary dict (also written to summary.json).
+    Args:
+      config: the run configuration.
+      variants: variant names ("td3,std3_c_lin" or a list).
+      seeds: number of seeds per variant (seeds 0..seeds-1).
+      out_dir: where config.json, metrics.csv, summary.json, plots, checkpoints/ and the
+        final policies go.
+      resume: continue from the newest readable checkpoint in `out_dir`.
+      progress: show a progress bar over the chunks.
+      summary_best, summary_last_fraction: B and T_B/T_M of the summary protocol.
+      make_plots: write the PNG plots.
+      max_chunks: stop (checkpointed, resumable) after this many chunks in total.
+
+    Returns:
+      The summary dict (also written to summary.json).
     """
     run_set = make_run_set(variants, seeds)
     _, env_info = make_env(config)
@@ -138,25 +163,28 @@ def run(
 
     trainer = make_train(config, with_smoothing=needs_next_action(run_set.variants))
     init = jax.jit(jax.vmap(trainer.init))
+    keys, hparams = initial_inputs(config, run_set)
     train_chunk = jax.jit(jax.vmap(trainer.train_chunk), donate_argnums=0)
     evaluate = jax.jit(jax.vmap(trainer.evaluate), donate_argnums=0)
 
-    keys, hparams = initial_inputs(config, run_set)
     t0 = time.time()
-    state: TrainState = init(keys, hparams)
     manager = checkpoint.make_manager(os.path.join(out_dir, "checkpoints"))
     first_chunk = 0
+    restored = None
     if resume:
-        restored = checkpoint.restore_latest(manager, state)
-        if restored is not None:
-            first_chunk, state = restored
-            rows = [r for r in read_metrics(metrics_path)] if os.path.exists(metrics_path) else []
-            keep_steps = config.warmup_steps + first_chunk * config.eval_every
-            rows = [r for r in rows if r["step"] <= keep_steps]
-            os.remove(metrics_path) if os.path.exists(metrics_path) else None
-            _append_rows(metrics_path, rows)
-    elif os.path.exists(metrics_path):
+        restored = checkpoint.restore_latest(manager, jax.eval_shape(init, keys, hparams))
+    if restored is None:
+        state: TrainState = init(keys, hparams)
+    else:
+        first_chunk, state = restored
+    # Keep only the rows of chunks that are in the state we continue from.
+    keep_steps = config.warmup_steps + first_chunk * config.eval_every
+    rows = read_metrics(metrics_path) if os.path.exists(metrics_path) else []
+    if os.path.exists(metrics_path):
         os.remove(metrics_path)
+    kept = [r for r in rows if r["step"] <= keep_steps] if first_chunk else []
+    if kept:
+        _append_rows(metrics_path, kept)
 
     stop = {"requested": False}
 
@@ -178,7 +206,8 @@ def run(
     last_eval = None
     chunk_index = first_chunk
     try:
-        for chunk_index in range(first_chunk, config.num_chunks):
+        last_chunk = config.num_chunks if max_chunks is None else min(max_chunks, config.num_chunks)
+        for chunk_index in range(first_chunk, last_chunk):
             state, chunk_metrics = train_chunk(state)
             state, eval_metrics = evaluate(state)
             chunk_metrics, eval_metrics = jax.device_get((chunk_metrics, eval_metrics))
@@ -228,13 +257,17 @@ def run(
         bar.close()
     elapsed = time.time() - t0
 
+    num_runs = len(run_set.runs)
     checkpoint.save_tree(
         os.path.join(out_dir, "policy"),
-        {
-            "actor_params": state.actor_params,
-            "obs_mean": state.normalizer.obs_rms.mean,
-            "obs_var": state.normalizer.obs_rms.var,
-        },
+        jax.tree.map(
+            lambda x: x[:num_runs],
+            {
+                "actor_params": state.actor_params,
+                "obs_mean": state.normalizer.obs_rms.mean,
+                "obs_var": state.normalizer.obs_rms.var,
+            },
+        ),
     )
     rows = read_metrics(metrics_path)
     result = summary.summarize(
@@ -260,7 +293,7 @@ def run(
 
 
 def _check_finite(chunk_metrics, run_set: RunSet, step: int) -> None:
-    bad = np.flatnonzero(np.asarray(chunk_metrics.nonfinite))
+    bad = np.flatnonzero(np.asarray(chunk_metrics.nonfinite)[: len(run_set.runs)])
     if bad.size:
         who = ", ".join(f"{run_set.runs[i][0]} seed {run_set.runs[i][1]}" for i in bad)
         raise NonFiniteLossError(f"non-finite loss in the chunk ending at env step {step}: {who}")

@@ -9,6 +9,64 @@ import jax
 import jax.numpy as jnp
 
 
+def pairwise_sum(x: jax.Array) -> jax.Array:
+    """Σ over axis 0 as a fixed binary tree of elementwise adds.
+
+    Every add has two operands, so the result does not depend on how XLA vectorises or
+    tiles the loop; a plain `sum` may be ordered differently in a vmapped and an
+    unbatched program on CPU.
+    """
+    n = x.shape[0]
+    size = 1 << max(n - 1, 0).bit_length()
+    if size != n:
+        x = jnp.concatenate([x, jnp.zeros((size - n, *x.shape[1:]), x.dtype)])
+    while x.shape[0] > 1:
+        half = x.shape[0] // 2
+        x = x[:half] + x[half:]
+    return x[0]
+
+
+@jax.custom_vjp
+def dense(x: jax.Array, kernel: jax.Array, bias: jax.Array) -> jax.Array:
+    """y = x W + b for x [B, in]; its gradient reduces the batch with `pairwise_sum`.
+
+    The custom VJP makes a run of seed i alone and seed i of a vmapped run equal bit for
+    bit on CPU: the batch reductions of ∂L/∂b (and of ∂L/∂W when the layer has one output,
+    where XLA turns the dot into a reduction) no longer depend on the batch layout.
+    """
+    return x @ kernel + bias
+
+
+def _dense_fwd(x, kernel, bias):
+    return dense(x, kernel, bias), (x, kernel)
+
+
+def _dense_bwd(residuals, grad_out):
+    x, kernel = residuals
+    grad_x = grad_out @ kernel.T
+    if kernel.shape[1] == 1:
+        grad_kernel = pairwise_sum(x * grad_out)[:, None]
+    else:
+        grad_kernel = x.T @ grad_out
+    return grad_x, grad_kernel, pairwise_sum(grad_out)
+
+
+dense.defvjp(_dense_fwd, _dense_bwd)
+
+
+class BatchDense(nn.Module):
+    """`nn.Dense` (LeCun-normal kernel, zero bias) through `dense`."""
+
+    features: int
+
+    @nn.compact
+    def __call__(self, x: jax.Array) -> jax.Array:
+        kernel = self.param("kernel", nn.initializers.lecun_normal(), (x.shape[-1], self.features))
+        bias = self.param("bias", nn.initializers.zeros_init(), (self.features,))
+        flat = x.reshape(-1, x.shape[-1])
+        return dense(flat, kernel, bias).reshape(*x.shape[:-1], self.features)
+
+
 class MLP(nn.Module):
     """ReLU multilayer perceptron with a linear output layer."""
 
@@ -18,8 +76,8 @@ class MLP(nn.Module):
     @nn.compact
     def __call__(self, x: jax.Array) -> jax.Array:
         for width in self.hidden_sizes:
-            x = nn.relu(nn.Dense(width)(x))
-        return nn.Dense(self.output_size)(x)
+            x = nn.relu(BatchDense(width)(x))
+        return BatchDense(self.output_size)(x)
 
 
 class Actor(nn.Module):

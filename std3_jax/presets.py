@@ -52,7 +52,7 @@ _COMMON_PAPER = dict(
 
 # Normalisation defaults chosen by measurement (README, "Normalisation on pendulum").
 _NORMALIZATION = {
-    "pendulum": dict(normalize_obs=True, normalize_reward=False),
+    "pendulum": dict(normalize_obs=True, normalize_reward=True),
 }
 
 # CPU-sized budgets that still show the method's effect.

@@ -1,0 +1,20 @@
+"""std3-jax: smoothed TD3 (STD3) in pure JAX, jitted end to end and vmapped over runs."""
+
+from std3_jax import roughness, schedules
+from std3_jax.config import TrainConfig
+from std3_jax.policy import load_policy
+from std3_jax.trainer import Trainer, TrainState, make_train, make_train_fn
+from std3_jax.variants import HyperParams, make_hyperparams
+
+__all__ = [
+    "HyperParams",
+    "TrainConfig",
+    "TrainState",
+    "Trainer",
+    "load_policy",
+    "make_hyperparams",
+    "make_train",
+    "make_train_fn",
+    "roughness",
+    "schedules",
+]

@@ -1,0 +1,16 @@
+"""Shared test setup: a persistent compilation cache for the session.
+
+Most tests compile the same small programs; with the cache each compiles once.
+"""
+
+import os
+import tempfile
+
+import jax
+
+jax.config.update(
+    "jax_compilation_cache_dir",
+    os.environ.get("STD3_TEST_CACHE", os.path.join(tempfile.gettempdir(), "std3_jax_test_cache")),
+)
+jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
+jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)

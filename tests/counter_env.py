@@ -1,0 +1,38 @@
+"""A tiny deterministic env for episode-boundary tests: obs = [steps since reset, start]."""
+
+import jax
+import jax.numpy as jnp
+from brax.envs.base import Env, State
+
+
+class CounterEnv(Env):
+    """Terminates when the counter reaches `terminate_at` (0 = never). The start value is
+    random, so a reset from a fresh key is distinguishable from the stored first state."""
+
+    def __init__(self, terminate_at: int = 3):
+        self.terminate_at = terminate_at
+
+    def reset(self, rng):
+        start = jax.random.uniform(rng)
+        obs = jnp.stack([jnp.float32(0.0), start])
+        return State(obs, obs, jnp.float32(0.0), jnp.float32(0.0), {}, {})
+
+    def step(self, state, action):
+        count = state.pipeline_state[0] + 1.0
+        obs = jnp.stack([count, state.pipeline_state[1]])
+        done = jnp.where((self.terminate_at > 0) & (count >= self.terminate_at), 1.0, 0.0).astype(
+            jnp.float32
+        )
+        return state.replace(pipeline_state=obs, obs=obs, reward=jnp.float32(1.0), done=done)
+
+    @property
+    def observation_size(self):
+        return 2
+
+    @property
+    def action_size(self):
+        return 1
+
+    @property
+    def backend(self):
+        return "jax"

@@ -1,0 +1,76 @@
+"""Termination vs truncation, the true final observation, and fresh-key resets (SPEC §8)."""
+
+import jax
+import numpy as np
+import pytest
+
+import envs
+from envs.wrappers import FreshAutoResetWrapper
+from std3_jax.config import TrainConfig
+from std3_jax.trainer import make_train
+from std3_jax.variants import make_hyperparams
+
+
+@pytest.fixture(scope="module", autouse=True)
+def counter_envs():
+    envs.register(
+        "counter_terminates", envs.EnvSpec("counter_env:CounterEnv", 10, (("terminate_at", 3),))
+    )
+    envs.register(
+        "counter_truncates", envs.EnvSpec("counter_env:CounterEnv", 4, (("terminate_at", 0),))
+    )
+
+
+def _warmup_buffer(env_name, steps=12):
+    config = TrainConfig(
+        env=env_name,
+        total_steps=steps + 2,
+        warmup_steps=steps,
+        eval_every=2,
+        eval_episodes=1,
+        batch_size=4,
+        buffer_size=64,
+        actor_hidden=(4,),
+        critic_hidden=(4,),
+    )
+    trainer = make_train(config)
+    state = jax.jit(trainer.init)(jax.random.PRNGKey(0), make_hyperparams(config, "td3"))
+    n = int(state.buffer.size)
+    return jax.tree.map(lambda x: np.asarray(x[:n]), state.buffer.data)
+
+
+def test_termination_stops_bootstrapping_and_keeps_final_obs():
+    data = _warmup_buffer("counter_terminates")
+    # Counter runs 0→1→2→3(terminal); the stored next_obs of the terminal step is 3, not the
+    # reset observation 0 (brax's AutoResetWrapper would store 0 here).
+    terminal = data.terminated == 1
+    assert terminal.sum() == 4
+    np.testing.assert_array_equal(data.next_obs[terminal, 0], 3.0)
+    np.testing.assert_array_equal(data.truncated[terminal], 0.0)
+    np.testing.assert_array_equal(data.obs[:, 0], np.tile([0, 1, 2], 4))
+
+
+def test_truncation_bootstraps_and_keeps_final_obs():
+    data = _warmup_buffer("counter_truncates")
+    truncated = data.truncated == 1
+    assert truncated.sum() == 3
+    np.testing.assert_array_equal(data.terminated, 0.0)  # a time limit is not a termination
+    np.testing.assert_array_equal(data.next_obs[truncated, 0], 4.0)
+
+
+def test_each_episode_starts_from_a_fresh_random_state():
+    data = _warmup_buffer("counter_truncates")
+    starts = data.obs[data.obs[:, 0] == 0, 1]
+    assert len(starts) == 3 and len(np.unique(starts)) == 3  # brax's wrapper repeats one state
+
+
+def test_wrapper_under_vmap():
+    env = FreshAutoResetWrapper(envs.make("counter_terminates"))
+    keys = jax.random.split(jax.random.PRNGKey(1), 5)
+    state = jax.vmap(env.reset)(keys)
+    step = jax.jit(jax.vmap(env.step))
+    for _ in range(3):
+        state = step(state, np.zeros((5, 1), np.float32))
+    np.testing.assert_array_equal(state.done, 1.0)
+    np.testing.assert_array_equal(state.info["final_obs"][:, 0], 3.0)
+    np.testing.assert_array_equal(state.obs[:, 0], 0.0)
