@@ -103,7 +103,8 @@ def test_outputs_and_policy(tmp_path):
     ):
         assert os.path.exists(os.path.join(out, name)), name
     assert os.path.isdir(os.path.join(out, "checkpoints"))
-    header = open(os.path.join(out, "metrics.csv")).readline().strip().split(",")
+    with open(os.path.join(out, "metrics.csv")) as f:
+        header = f.readline().strip().split(",")
     assert header[:8] == [
         "step",
         "variant",

@@ -1,0 +1,63 @@
+"""The command line: bad input fails fast with a message saying what is allowed."""
+
+import time
+
+import pytest
+
+from std3_jax import train
+from std3_jax.config import TrainConfig, parse_override
+
+
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["--env", "pendlum"], "unknown env 'pendlum'; valid names are: ant,"),
+        (
+            ["--variant", "td3,std3_x"],
+            "unknown variant 'std3_x'; valid variants are: td3, std3_s_fix",
+        ),
+        (["--total-steps", "-5"], "--total-steps must be a positive integer"),
+        (["--seeds", "0"], "seeds must be a positive integer"),
+        (["--set", "f_p1=1.5"], "f_p1 (end of phase 1) must be in [0, 1)"),
+        (["--set", "s_down=2"], "s_down"),
+        (["--set", "rho_min=0.2", "--set", "rho_max=0.1"], "rho_min <= rho_max"),
+        (["--set", "gamma=1.5"], "gamma must be in [0.0, 1.0]"),
+        (["--set", "warmup_steps=-1"], "warmup_steps must be in [1, total_steps)"),
+        (["--set", "no_such_field=1"], "unknown config field 'no_such_field'"),
+        (["--eval-every", "3000"], "must be a multiple of eval_every"),
+    ],
+)
+def test_invalid_input_fails_before_compiling(argv, message, capsys):
+    start = time.time()
+    assert train.main(argv + ["--out", "/nonexistent/never-written"]) == 2
+    err = capsys.readouterr().err
+    assert message in err, err
+    assert time.time() - start < 10  # nothing was compiled
+
+
+def test_overrides_are_typed():
+    config = TrainConfig(total_steps=20_000, warmup_steps=5_000, eval_every=1_000)
+    config = parse_override(config, "actor_hidden=64,64")
+    config = parse_override(config, "normalize_reward=false")
+    config = parse_override(config, "total_steps=3e4")
+    assert config.actor_hidden == (64, 64)
+    assert config.normalize_reward is False
+    assert config.total_steps == 30_000
+
+
+def test_help_lists_the_flags(capsys):
+    with pytest.raises(SystemExit):
+        train.main(["--help"])
+    out = capsys.readouterr().out
+    for flag in (
+        "--env",
+        "--variant",
+        "--seeds",
+        "--total-steps",
+        "--eval-every",
+        "--out",
+        "--preset",
+        "--set",
+        "--resume",
+    ):
+        assert flag in out

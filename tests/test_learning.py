@@ -1,0 +1,46 @@
+"""Small-budget learning checks. The default one runs in CI; longer ones are `-m slow`."""
+
+import os
+
+import pytest
+
+from std3_jax import experiment
+from std3_jax.config import TrainConfig
+
+SMALL_TD3 = TrainConfig(
+    env="pendulum",
+    total_steps=7_000,
+    warmup_steps=1_000,
+    eval_every=1_000,
+    eval_episodes=5,
+    actor_hidden=(64, 64),
+    critic_hidden=(64, 64),
+    normalize_reward=True,
+)
+
+
+def test_td3_learns_pendulum_with_small_nets(tmp_path):
+    result = experiment.run(
+        SMALL_TD3, "td3", 1, os.path.join(tmp_path, "td3"), progress=False, make_plots=False
+    )
+    rows = experiment.read_metrics(os.path.join(tmp_path, "td3", "metrics.csv"))
+    first, best = rows[0]["eval_return"], max(r["eval_return"] for r in rows)
+    # A random policy scores about -1200 on pendulum; solved is about -150.
+    assert best > -400, rows
+    assert best > first + 300, rows
+    assert result["variants"]["td3"]["return_mean"] > -600
+
+
+@pytest.mark.slow
+def test_default_run_table(tmp_path):
+    """The README claim: TD3 solves pendulum and STD3_C,lin cuts roughness by ≥ 70 %."""
+    from std3_jax import presets
+
+    config = presets.preset("pendulum", "quick")
+    result = experiment.run(
+        config, "td3,std3_c_lin", 3, os.path.join(tmp_path, "d"), progress=False
+    )
+    td3, c_lin = result["variants"]["td3"], result["variants"]["std3_c_lin"]
+    assert td3["median_seed_return"] >= -250
+    assert c_lin["roughness_mean"] <= 0.3 * td3["roughness_mean"]
+    assert abs(c_lin["return_change_pct"]) <= 15
