@@ -74,7 +74,8 @@ def main() -> None:
     print(
         json.dumps(
             {
-                "machine": f"{platform.machine()}, {os.cpu_count()} CPU cores, {jax.devices()[0].platform}",
+                "machine": f"{platform.machine()}, {os.cpu_count()} CPU cores, "
+                f"{jax.devices()[0].platform}",
                 "jax": jax.__version__,
                 "config": {
                     "env": "pendulum",

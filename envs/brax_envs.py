@@ -10,9 +10,11 @@ actuators whose `ctrl_range` is [-1, 1]. The physics pipelines clip to `ctrl_ran
 
 from __future__ import annotations
 
+import functools
 from typing import Any
 
 import brax.envs
+import jax
 import numpy as np
 from brax.envs.base import Env, PipelineEnv, Wrapper
 
@@ -36,6 +38,9 @@ DEFAULT_BACKENDS: dict[str, str] = {
     "walker2d": "generalized",
     "inverted_pendulum_swingup": "generalized",
 }
+
+# Backends a task's constructor accepts, where Brax restricts them.
+SUPPORTED_BACKENDS: dict[str, tuple[str, ...]] = {"swimmer": ("generalized",)}
 
 # Tasks whose `step` maps an action in [-1, 1] onto the actuator ctrl_range itself.
 _RESCALED_IN_STEP = frozenset({"humanoid", "humanoidstandup", "inverted_pendulum", "pusher"})
@@ -71,6 +76,12 @@ class BraxEnv(Wrapper):
     def action_bounds(self) -> tuple[np.ndarray, np.ndarray]:
         return self._action_bounds
 
+    @functools.cached_property
+    def observation_size(self) -> int:
+        # Brax's own `observation_size` runs an un-jitted reset (seconds on CPU); tracing
+        # the reset for its output shape gives the same number at a fraction of the cost.
+        return jax.eval_shape(self.env.reset, jax.random.PRNGKey(0)).obs.shape[-1]
+
 
 def make_brax(name: str, backend: str | None = None, **kwargs: Any) -> BraxEnv:
     """The Brax task `name` (un-time-limited; `envs.make` adds the time limit).
@@ -84,7 +95,10 @@ def make_brax(name: str, backend: str | None = None, **kwargs: Any) -> BraxEnv:
       The env, with an `action_bounds` attribute.
     """
     backend = default_backend(name) if backend is None else backend
-    if backend not in BACKENDS:
-        raise ValueError(f"unknown backend {backend!r}; valid backends are: {BACKENDS}")
+    supported = SUPPORTED_BACKENDS.get(name, BACKENDS)
+    if backend not in supported:
+        raise ValueError(
+            f"backend {backend!r} is not available for {name!r}; use one of {supported}"
+        )
     env = brax.envs.get_environment(name, backend=backend, **kwargs)
     return BraxEnv(env, name, brax_action_bounds(name, env))
