@@ -1,5 +1,20 @@
 """Environments for std3-jax, all behind the `brax.envs.Env` interface."""
 
-from envs.registry import EnvSpec, action_bounds, get_spec, make, register, registered_names
+import contextlib
+import io
+
+# mujoco.mjx prints "Failed to import warp" on import when its optional Warp backend is
+# not installed; we never use that backend, so keep the message off the user's terminal.
+with contextlib.redirect_stdout(io.StringIO()):
+    import brax.envs  # noqa: F401
+
+from envs.registry import (  # noqa: E402
+    EnvSpec,
+    action_bounds,
+    get_spec,
+    make,
+    register,
+    registered_names,
+)
 
 __all__ = ["EnvSpec", "action_bounds", "get_spec", "make", "register", "registered_names"]

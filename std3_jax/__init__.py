@@ -1,5 +1,6 @@
 """std3-jax: smoothed TD3 (STD3) in pure JAX, jitted end to end and vmapped over runs."""
 
+import envs  # noqa: F401  (first: imports brax quietly)
 from std3_jax import roughness, schedules
 from std3_jax.config import TrainConfig
 from std3_jax.policy import load_policy

@@ -7,6 +7,7 @@ On Ctrl-C or SIGTERM the last finished chunk is checkpointed and `--resume` cont
 from __future__ import annotations
 
 import csv
+import logging
 import dataclasses
 import json
 import os
@@ -29,6 +30,9 @@ from std3_jax.variants import (
     parse_variants,
     stack,
 )
+
+# orbax logs every save at INFO/WARNING through absl; the progress bar says enough.
+logging.getLogger("absl").setLevel(logging.ERROR)
 
 METRIC_COLUMNS = (
     "step",
