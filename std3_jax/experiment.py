@@ -7,9 +7,9 @@ On Ctrl-C or SIGTERM the last finished chunk is checkpointed and `--resume` cont
 from __future__ import annotations
 
 import csv
-import logging
 import dataclasses
 import json
+import logging
 import os
 import signal
 import time
