@@ -9,8 +9,9 @@ class CounterEnv(Env):
     """Terminates when the counter reaches `terminate_at` (0 = never). The start value is
     random, so a reset from a fresh key is distinguishable from the stored first state."""
 
-    def __init__(self, terminate_at: int = 3):
+    def __init__(self, terminate_at: int = 3, nan_after_done: bool = False):
         self.terminate_at = terminate_at
+        self.nan_after_done = nan_after_done
 
     def reset(self, rng):
         start = jax.random.uniform(rng)
@@ -23,7 +24,12 @@ class CounterEnv(Env):
         done = jnp.where((self.terminate_at > 0) & (count >= self.terminate_at), 1.0, 0.0).astype(
             jnp.float32
         )
-        return state.replace(pipeline_state=obs, obs=obs, reward=jnp.float32(1.0), done=done)
+        reward = jnp.float32(1.0)
+        if self.nan_after_done:  # like a terminated physics state that keeps being stepped
+            past_end = (self.terminate_at > 0) & (count > self.terminate_at)
+            reward = jnp.where(past_end, jnp.nan, reward)
+            obs = jnp.where(past_end, jnp.nan, obs)
+        return state.replace(pipeline_state=obs, obs=obs, reward=reward, done=done)
 
     @property
     def observation_size(self):

@@ -21,6 +21,31 @@ def counter_envs():
     )
 
 
+def test_evaluation_counts_only_up_to_the_first_termination():
+    envs.register(
+        "counter_nan",
+        envs.EnvSpec("counter_env:CounterEnv", 10, (("terminate_at", 3), ("nan_after_done", True))),
+    )
+    config = TrainConfig(
+        env="counter_nan",
+        total_steps=12,
+        warmup_steps=10,
+        eval_every=2,
+        eval_episodes=3,
+        batch_size=4,
+        buffer_size=64,
+        actor_hidden=(4,),
+        critic_hidden=(4,),
+    )
+    trainer = make_train(config)
+    state = jax.jit(trainer.init)(jax.random.PRNGKey(0), make_hyperparams(config, "td3"))
+    _, evals = jax.jit(trainer.evaluate)(state)
+    # 10-step scan, termination at step 3, NaN rewards and observations afterwards.
+    np.testing.assert_array_equal(evals.episode_returns, 3.0)
+    np.testing.assert_allclose(evals.reward_per_step, 1.0)
+    assert np.isfinite(evals.roughness) and np.isfinite(evals.fft_smoothness)
+
+
 def _warmup_buffer(env_name, steps=12):
     config = TrainConfig(
         env=env_name,
