@@ -176,6 +176,12 @@ def field_names() -> tuple[str, ...]:
 
 def parse_override(config: TrainConfig, assignment: str) -> TrainConfig:
     """Apply one `key=value` string, converting `value` to the field's type."""
+    key, value = parse_assignment(config, assignment)
+    return config.replace(**{key: value})
+
+
+def parse_assignment(config: TrainConfig, assignment: str) -> tuple[str, Any]:
+    """`key=value` → (field name, value converted to the field's type)."""
     if "=" not in assignment:
         raise ValueError(f"--set expects key=value, got {assignment!r}")
     key, raw = assignment.split("=", 1)
@@ -200,7 +206,7 @@ def parse_override(config: TrainConfig, assignment: str) -> TrainConfig:
         value = float(raw)
     else:
         value = raw
-    return config.replace(**{key: value})
+    return key, value
 
 
 def to_dict(config: TrainConfig) -> dict[str, Any]:

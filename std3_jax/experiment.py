@@ -72,22 +72,37 @@ def make_run_set(variants: str | Sequence[str], num_seeds: int, first_seed: int 
     return RunSet(parse_variants(variants), tuple(range(first_seed, first_seed + num_seeds)))
 
 
-MIN_RUN_AXIS = 2
+MIN_RUNS_PER_DEVICE = 2
 
 
-def initial_inputs(config: TrainConfig, run_set: RunSet) -> tuple[jax.Array, Any]:
-    """Stacked PRNG keys and hyperparameters of the runs. Seed s uses `PRNGKey(s)` in every
-    variant, so variants start from the same networks and warm-up data.
+def padded_run_count(num_runs: int, num_devices: int) -> int:
+    """Runs on the run axis: a multiple of the device count, ≥ 2 runs per device."""
+    per_device = max(MIN_RUNS_PER_DEVICE, -(-num_runs // num_devices))
+    return per_device * num_devices
 
-    The run axis is padded (by repeating the last run) to at least `MIN_RUN_AXIS`: XLA
-    compiles a size-1 batch axis away, and the unbatched program may round differently
-    from the batched one on CPU. With the padding a run alone is bit for bit the same as
-    that run inside any larger run set. Padded runs are dropped from every output.
+
+def initial_inputs(
+    config: TrainConfig, run_set: RunSet, devices: Sequence[jax.Device] | None = None
+) -> tuple[jax.Array, Any]:
+    """Stacked PRNG keys and hyperparameters of the runs, sharded over `devices`.
+
+    Seed s uses `PRNGKey(s)` in every variant, so variants start from the same networks
+    and warm-up data. The run axis is split over the devices (on a CPU, one device per
+    core: see `std3_jax.train.use_all_cores`) and padded, by repeating the last run, to
+    `padded_run_count`: XLA compiles a size-1 batch axis away, and the unbatched program
+    may round differently from the batched one on CPU. With at least two runs per device,
+    a run alone is bit for bit the same as that run inside any larger run set (on the same
+    devices). Padded runs are dropped from every output.
     """
+    devices = list(devices if devices is not None else jax.devices())
     runs = list(run_set.runs)
-    runs += [runs[-1]] * max(0, MIN_RUN_AXIS - len(runs))
+    runs += [runs[-1]] * (padded_run_count(len(runs), len(devices)) - len(runs))
     keys = jnp.stack([jax.random.PRNGKey(seed) for _, seed in runs])
     hparams = stack([make_hyperparams(config, name) for name, _ in runs])
+    if len(devices) > 1:
+        mesh = jax.sharding.Mesh(np.array(devices), ("runs",))
+        sharding = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("runs"))
+        keys, hparams = jax.device_put((keys, hparams), sharding)
     return keys, hparams
 
 

@@ -47,7 +47,7 @@ def build_parser() -> argparse.ArgumentParser:
 def resolve(args: argparse.Namespace):
     """Parse and validate everything before compiling; returns (config, variants, seeds, out)."""
     from std3_jax import presets
-    from std3_jax.config import TrainConfig, parse_override
+    from std3_jax.config import TrainConfig, parse_assignment
     from std3_jax.experiment import make_run_set
 
     if args.resume:
@@ -62,20 +62,31 @@ def resolve(args: argparse.Namespace):
         if args.total_steps <= 0:
             raise ValueError(f"--total-steps must be a positive integer, got {args.total_steps}")
         changes["total_steps"] = args.total_steps
-        if config.warmup_steps >= args.total_steps:
-            raise ValueError(
-                f"--total-steps {args.total_steps} must exceed the warm-up of "
-                f"{config.warmup_steps} steps (change it with --set warmup_steps=N)"
-            )
     if args.eval_every is not None:
         changes["eval_every"] = args.eval_every
+    for assignment in args.set:  # applied together, then validated once
+        key, value = parse_assignment(config, assignment)
+        changes[key] = value
     if changes:
         config = config.replace(**changes)
-    for assignment in args.set:
-        config = parse_override(config, assignment)
     run_set = make_run_set(args.variant, args.seeds)
     out = args.out or os.path.join("runs", args.env)
     return config, ",".join(v.name for v in run_set.variants), args.seeds, out
+
+
+def use_all_cores() -> None:
+    """On a CPU-only machine, expose one XLA host device per core (before JAX starts).
+
+    One XLA:CPU program runs its elementwise fusions on one thread; sharding the run axis
+    over one device per core is how a single process uses every core.
+    """
+    import jax
+
+    if (
+        os.environ.get("JAX_PLATFORMS", "cpu") in ("", "cpu")
+        and "JAX_NUM_CPU_DEVICES" not in os.environ
+    ):
+        jax.config.update("jax_num_cpu_devices", max(1, os.cpu_count() or 1))
 
 
 def enable_compilation_cache() -> None:
@@ -96,6 +107,7 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
+    use_all_cores()
     enable_compilation_cache()
     from std3_jax import experiment, summary
 

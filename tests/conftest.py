@@ -14,3 +14,5 @@ jax.config.update(
 )
 jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
 jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+# Two host devices, as the CLI uses on a 2-core machine: experiment tests run sharded.
+jax.config.update("jax_num_cpu_devices", 2)
