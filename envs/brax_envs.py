@@ -15,7 +15,9 @@ from typing import Any
 
 import brax.envs
 import jax
+import jax.numpy as jnp
 import numpy as np
+from brax import fluid as brax_fluid
 from brax.envs.base import Env, PipelineEnv, Wrapper
 
 BACKENDS = ("generalized", "positional", "spring", "mjx")
@@ -44,6 +46,29 @@ SUPPORTED_BACKENDS: dict[str, tuple[str, ...]] = {"swimmer": ("generalized",)}
 
 # Tasks whose `step` maps an action in [-1, 1] onto the actuator ctrl_range itself.
 _RESCALED_IN_STEP = frozenset({"humanoid", "humanoidstandup", "inverted_pendulum", "pusher"})
+
+
+class _NumpyWithOldClip:
+    """`jax.numpy`, except that `clip` also takes the `a_min`/`a_max` keywords."""
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(jnp, name)
+
+    @staticmethod
+    def clip(x, min=None, max=None, *, a_min=None, a_max=None):
+        return jnp.clip(x, a_min if min is None else min, a_max if max is None else max)
+
+
+def _patch_brax_fluid() -> None:
+    """Brax 0.14.2's fluid drag (used by `swimmer`) calls `jp.clip(..., a_min=...)`, which
+    newer JAX removed (TypeError). Give that one module a `jp` that still accepts it."""
+    try:
+        jnp.clip(1.0, a_min=0.0)
+    except TypeError:
+        brax_fluid.jp = _NumpyWithOldClip()
+
+
+_patch_brax_fluid()
 
 
 def default_backend(name: str) -> str:

@@ -57,7 +57,7 @@ _NORMALIZATION = {
 
 # CPU-sized budgets that still show the method's effect.
 _QUICK: dict[str, dict[str, Any]] = {
-    "pendulum": dict(total_steps=15_000, warmup_steps=5_000, eval_every=1_000),
+    "pendulum": dict(total_steps=25_000, warmup_steps=10_000, eval_every=500),
 }
 _QUICK_DEFAULT = dict(total_steps=30_000, warmup_steps=5_000, eval_every=5_000)
 
