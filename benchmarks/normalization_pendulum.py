@@ -5,7 +5,8 @@ settings at the pendulum `quick` budget and prints one JSON line per setting wit
 paper-protocol summary: median-seed return, pooled return and roughness, and the
 std3_c_lin roughness as a fraction of TD3's.
 
-    python benchmarks/normalization_pendulum.py --seeds 3 --out runs/norm_pendulum
+    python benchmarks/normalization_pendulum.py --seeds 3 --out runs/norm_pendulum \
+        [--total-steps 15000 --warmup-steps 5000 --eval-every 1000]
 """
 
 from __future__ import annotations
@@ -25,10 +26,18 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, default=3)
     parser.add_argument("--out", default="runs/norm_pendulum")
     parser.add_argument("--total-steps", type=int, default=None)
+    parser.add_argument("--warmup-steps", type=int, default=None)
+    parser.add_argument("--eval-every", type=int, default=None)
     args = parser.parse_args()
     base = presets.preset("pendulum", "quick")
-    if args.total_steps:
-        base = base.replace(total_steps=args.total_steps)
+    changes = {
+        k: v
+        for k, v in dict(
+            total_steps=args.total_steps, warmup_steps=args.warmup_steps, eval_every=args.eval_every
+        ).items()
+        if v is not None
+    }
+    base = base.replace(**changes) if changes else base
     for obs_on, rew_on in itertools.product((True, False), repeat=2):
         config = base.replace(normalize_obs=obs_on, normalize_reward=rew_on)
         out = os.path.join(args.out, f"obs{int(obs_on)}_rew{int(rew_on)}")
