@@ -22,23 +22,28 @@ from brax.envs.base import Env, PipelineEnv, Wrapper
 
 BACKENDS = ("generalized", "positional", "spring", "mjx")
 
-# Default backend per env: the one with the most env-steps/s at 64 vmapped envs in
-# `python -m benchmarks.env_throughput` (jit of a 100-step lax.scan, compile excluded),
-# measured on the 2-core CPU dev container (JAX 0.10.2, Brax 0.14.2, MuJoCo 4.0.1).
-# The numbers are in the README's benchmark section.
+# Default backend per env: the one with the most env-steps/s at 64 vmapped envs (it also
+# wins at 1 and 8 envs) in `python -m benchmarks.env_throughput` (jit of a 200-step
+# lax.scan, compile excluded, best of >= 3 runs), measured 2026-12-14 on the 2-core
+# x86_64 CPU dev container shared with other jobs (JAX 0.10.2, Brax 0.14.2, MuJoCo 4.0.1);
+# the table is in the README's benchmark section. Two exceptions: Brax's swimmer only
+# runs on generalized, and the swing-up excludes spring (its soft rail limit lets the cart
+# run 1 m past the rail end and the pole spin at 100 rad/s under random actions), so it
+# takes the fastest of the others, mjx. Spring and positional are also the least faithful
+# to MuJoCo (`--agreement` in the benchmark); pass `backend=` to choose another.
 DEFAULT_BACKENDS: dict[str, str] = {
-    "ant": "generalized",
-    "halfcheetah": "generalized",
-    "hopper": "generalized",
-    "humanoid": "generalized",
-    "humanoidstandup": "generalized",
-    "inverted_pendulum": "generalized",
-    "inverted_double_pendulum": "generalized",
-    "pusher": "generalized",
-    "reacher": "generalized",
+    "ant": "spring",
+    "halfcheetah": "spring",
+    "hopper": "spring",
+    "humanoid": "spring",
+    "humanoidstandup": "spring",
+    "inverted_pendulum": "spring",
+    "inverted_double_pendulum": "spring",
+    "pusher": "spring",
+    "reacher": "spring",
     "swimmer": "generalized",
-    "walker2d": "generalized",
-    "inverted_pendulum_swingup": "generalized",
+    "walker2d": "spring",
+    "inverted_pendulum_swingup": "mjx",
 }
 
 # Backends a task's constructor accepts, where Brax restricts them.

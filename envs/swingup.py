@@ -9,9 +9,12 @@ Like PyBullet's `InvertedPendulumSwingupBulletEnv`:
 Model changes from Brax `inverted_pendulum`: the hinge is made unlimited (Brax limits it
 to ±90°, which would make swinging up impossible). Because θ is then unbounded, the
 observation carries cos θ and sin θ instead of θ, in PyBullet's order
-`[x, ẋ, cos θ, sin θ, θ̇]`. The cart, its ±1 m rail, the actuator (agent action in [-1, 1]
-→ ctrl ∈ [-3, 3], gear 100, i.e. up to 300 N; PyBullet uses 100 N) and the per-backend
-time step (0.04 s for generalized/mjx, 0.02 s for positional/spring) are Brax's.
+`[x, ẋ, cos θ, sin θ, θ̇]`. The env step is 0.04 s on every backend (see `PHYSICS_STEPS`).
+The cart, its ±1 m rail and the actuator (agent action in [-1, 1] → ctrl ∈ [-3, 3],
+gear 100, i.e. up to 300 N; PyBullet uses 100 N) are Brax's.
+
+Backends: mjx (MuJoCo) is the default. Spring is not recommended: its soft rail limit
+lets the cart run up to ~1 m past the rail end under random actions.
 """
 
 from __future__ import annotations

@@ -1,0 +1,284 @@
+"""Env-steps/s per environment, physics backend and number of vmapped envs.
+
+For every (env, backend, num_envs) this builds `envs.make(env, backend=backend)`, jits
+`vmap(reset)` and a `lax.scan` of `steps` vmapped `step`s (uniform random actions inside
+the env's action box, precomputed), compiles ahead of time (reported as `compile_s`, not
+counted in the throughput), then times at least `repeats` executions (and at least 0.5 s
+of them) and reports the best one as env-steps/s. Results go to stdout as JSON; progress
+goes to stderr.
+
+    python -m benchmarks.env_throughput                       # everything (slow on CPU)
+    python -m benchmarks.env_throughput --envs hopper,ant --backends generalized,mjx
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import sys
+import time
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+import envs
+from envs.brax_envs import BACKENDS, DEFAULT_BACKENDS
+
+BRAX_NAMES = (
+    "ant",
+    "halfcheetah",
+    "hopper",
+    "humanoid",
+    "humanoidstandup",
+    "inverted_pendulum",
+    "inverted_double_pendulum",
+    "pusher",
+    "reacher",
+    "swimmer",
+    "walker2d",
+    "inverted_pendulum_swingup",
+)
+JAX_NAMES = ("mountain_car_continuous", "pendulum")  # pure-JAX, no physics backend
+
+
+def _csv(text: str) -> list[str]:
+    return [item.strip() for item in text.split(",") if item.strip()]
+
+
+def measure(
+    name: str,
+    backend: str | None,
+    num_envs: int,
+    steps: int,
+    repeats: int,
+    min_time_s: float = 0.5,
+    seed: int = 0,
+) -> dict[str, Any]:
+    """Compile time and env-steps/s of `steps` vmapped steps of `num_envs` copies.
+
+    Runs the compiled scan at least `repeats` times and until `min_time_s` has passed.
+    """
+    overrides = {} if backend is None else {"backend": backend}
+    env = envs.make(name, **overrides)
+    low, high = (jnp.asarray(b) for b in envs.action_bounds(env))
+    key_reset, key_action = jax.random.split(jax.random.PRNGKey(seed))
+    keys = jax.random.split(key_reset, num_envs)
+    actions = jax.random.uniform(
+        key_action, (steps, num_envs, env.action_size), minval=low, maxval=high
+    )
+
+    reset = jax.jit(jax.vmap(env.reset))
+
+    def rollout(state, actions):
+        def body(state, action):
+            state = jax.vmap(env.step)(state, action)
+            return state, state.reward
+
+        state, rewards = jax.lax.scan(body, state, actions)
+        return state, rewards.sum()  # the state is returned, so no step is dead code
+
+    start = time.perf_counter()
+    reset_compiled = reset.lower(keys).compile()
+    state = reset_compiled(keys)
+    jax.block_until_ready(state)
+    reset_compile_s = time.perf_counter() - start
+    start = time.perf_counter()
+    rollout_compiled = jax.jit(rollout).lower(state, actions).compile()
+    compile_s = time.perf_counter() - start
+
+    state, total = rollout_compiled(state, actions)  # warm-up run
+    jax.block_until_ready((state, total))
+    times: list[float] = []
+    while len(times) < repeats or (sum(times) < min_time_s and len(times) < 1000):
+        start = time.perf_counter()
+        state, total = rollout_compiled(state, actions)
+        jax.block_until_ready((state, total))
+        times.append(time.perf_counter() - start)
+    best = min(times)
+    return {
+        "env": name,
+        "backend": backend or "jax",
+        "num_envs": num_envs,
+        "steps": steps,
+        "runs": len(times),
+        "steps_per_s": num_envs * steps / best,
+        "best_s": best,
+        "median_s": float(np.median(times)),
+        "compile_s": compile_s,
+        "reset_compile_s": reset_compile_s,
+        "finite": bool(np.isfinite(np.asarray(total))),
+    }
+
+
+def final_positions(name: str, backend: str, seconds: float = 1.0) -> np.ndarray:
+    """Joint positions q after `seconds` of simulated time under the constant action 0.5,
+    starting at rest from the model's initial pose (no reset noise)."""
+    env = envs.make(name, backend=backend).unwrapped
+    steps = int(round(seconds / float(env.dt)))
+    action = 0.5 * jnp.ones(env.action_size)
+
+    def run(key):
+        state = env.reset(key)
+        q0 = env.sys.init_q
+        if name == "inverted_pendulum_swingup":
+            q0 = q0.at[1].set(jnp.pi)
+        state = state.replace(pipeline_state=env.pipeline_init(q0, jnp.zeros(env.sys.qd_size())))
+        state = jax.lax.fori_loop(0, steps, lambda _, s: env.step(s, action), state)
+        return state.pipeline_state.q
+
+    return np.asarray(jax.jit(run)(jax.random.PRNGKey(0)))
+
+
+def agreement_with_mujoco(name: str, backends: list[str], seconds: float) -> dict[str, float | str]:
+    """Per backend, ||q_T − q_T(mjx)|| / ||q_T(mjx) − q_0||: how far each Brax pipeline's
+    motion is from MuJoCo's (the mjx backend) after `seconds` of the same open-loop action.
+
+    A rough indicator only: keep `seconds` short, since joint limits, rail ends and
+    contacts (handled differently by each pipeline) soon make the motions diverge.
+    """
+    reference = final_positions(name, "mjx", seconds)
+    env = envs.make(name, backend="mjx").unwrapped
+    q0 = np.asarray(env.sys.init_q)
+    if name == "inverted_pendulum_swingup":
+        q0[1] = np.pi
+    scale = max(float(np.linalg.norm(reference - q0)), 1e-3)
+    out: dict[str, float | str] = {}
+    for backend in backends:
+        try:
+            q = final_positions(name, backend, seconds)
+            out[backend] = float(np.linalg.norm(q - reference) / scale)
+        except Exception as err:  # noqa: BLE001
+            out[backend] = f"{type(err).__name__}: {err}"[:200]
+        jax.clear_caches()
+    return out
+
+
+def fastest(results: list[dict[str, Any]]) -> dict[str, dict[str, str]]:
+    """Per env and num_envs, the backend with the most env-steps/s."""
+    best: dict[str, dict[str, tuple[float, str]]] = {}
+    for row in results:
+        if "steps_per_s" not in row:
+            continue
+        per_env = best.setdefault(row["env"], {})
+        key = str(row["num_envs"])
+        if key not in per_env or row["steps_per_s"] > per_env[key][0]:
+            per_env[key] = (row["steps_per_s"], row["backend"])
+    return {env: {n: b for n, (_, b) in per_n.items()} for env, per_n in best.items()}
+
+
+def main(argv: list[str] | None = None) -> dict[str, Any]:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--envs", type=_csv, default=list(BRAX_NAMES + JAX_NAMES))
+    parser.add_argument("--backends", type=_csv, default=list(BACKENDS))
+    parser.add_argument("--num-envs", type=lambda s: [int(x) for x in _csv(s)], default=[1, 64])
+    parser.add_argument("--steps", type=int, default=200, help="steps per jitted scan")
+    parser.add_argument("--repeats", type=int, default=3, help="timed runs; the best is kept")
+    parser.add_argument(
+        "--max-run-s",
+        type=float,
+        default=2.0,
+        help="shorten the scan for batches whose 1-env rate predicts longer runs than this",
+    )
+    parser.add_argument(
+        "--agreement",
+        action="store_true",
+        help="also report each backend's distance from MuJoCo (mjx) motion; no timing",
+    )
+    parser.add_argument("--agreement-seconds", type=float, default=0.25)
+    parser.add_argument("--out", default=None, help="also write the JSON to this file")
+    args = parser.parse_args(argv)
+    unknown = [b for b in args.backends if b not in BACKENDS]
+    if unknown:
+        parser.error(f"unknown backends {unknown}; valid: {BACKENDS}")
+
+    results: list[dict[str, Any]] = []
+    for name in args.envs:
+        backends = args.backends if name in BRAX_NAMES else [None]
+        for backend in backends:
+            steps_per_s_1 = None
+            for num_envs in sorted(args.num_envs):
+                label = f"{name} / {backend or 'jax'} / {num_envs} envs"
+                steps = args.steps
+                if steps_per_s_1 is not None:
+                    # Very slow combinations (e.g. pusher on mjx, ~40 steps/s): keep one
+                    # batched run near `max_run_s` if the cost grew linearly with num_envs.
+                    steps = int(np.clip(args.max_run_s * steps_per_s_1 / num_envs, 10, steps))
+                try:
+                    row = measure(name, backend, num_envs, steps, args.repeats)
+                    if num_envs == 1:
+                        steps_per_s_1 = row["steps_per_s"]
+                    print(
+                        f"{label}: {row['steps_per_s']:,.0f} steps/s, "
+                        f"compile {row['compile_s']:.1f} s",
+                        file=sys.stderr,
+                        flush=True,
+                    )
+                except Exception as err:  # noqa: BLE001 - a backend may not support an env
+                    row = {
+                        "env": name,
+                        "backend": backend or "jax",
+                        "num_envs": num_envs,
+                        "error": f"{type(err).__name__}: {err}"[:500],
+                    }
+                    print(f"{label}: FAILED {row['error']}", file=sys.stderr, flush=True)
+                results.append(row)
+                jax.clear_caches()
+                if args.out:  # keep partial results if the run is cut short
+                    with open(args.out, "w") as f:
+                        json.dump(_report(args, results), f, indent=2)
+
+    agreement: dict[str, Any] = {}
+    if args.agreement:
+        for name in args.envs:
+            if name in BRAX_NAMES and name != "swimmer":  # swimmer: generalized only
+                agreement[name] = agreement_with_mujoco(name, args.backends, args.agreement_seconds)
+                print(f"{name} agreement with mjx: {agreement[name]}", file=sys.stderr, flush=True)
+    report = _report(args, results)
+    if agreement:
+        report["agreement_with_mujoco"] = agreement
+    text = json.dumps(report, indent=2)
+    print(text)
+    if args.out:
+        with open(args.out, "w") as f:
+            f.write(text + "\n")
+    return report
+
+
+def _cpu_model() -> str:
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.startswith("model name"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
+def _report(args: argparse.Namespace, results: list[dict[str, Any]]) -> dict[str, Any]:
+    return {
+        "machine": {
+            "platform": platform.platform(),
+            "processor": _cpu_model(),
+            "cpu_count": os.cpu_count(),
+            "jax_devices": [str(d) for d in jax.devices()],
+            "jax": jax.__version__,
+        },
+        "config": {
+            "steps": args.steps,
+            "repeats": args.repeats,
+            "num_envs": args.num_envs,
+            "max_run_s": args.max_run_s,
+        },
+        "results": results,
+        "fastest": fastest(results),
+        "current_defaults": {k: v for k, v in DEFAULT_BACKENDS.items() if k in args.envs},
+    }
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,108 @@
+"""`pendulum` against gymnasium `Pendulum-v1`, one transition at a time.
+
+Gymnasium integrates in float64, our port in float32, so every transition starts from
+the *same* float32 state on both sides (`env.unwrapped.state` / `Pendulum.reset_to`) and
+is compared on its own.
+"""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import envs
+from envs.pendulum import Pendulum
+
+ATOL = 1e-5
+
+
+def _gym_transitions(states: np.ndarray, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Gymnasium's (obs, reward) for each (state, action), each from `state`."""
+    ref = gym.make("Pendulum-v1").unwrapped
+    ref.reset(seed=0)
+    obs, rewards = [], []
+    for state, action in zip(states, actions, strict=True):
+        ref.state = np.array(state, dtype=np.float32)
+        o, r, term, trunc, _ = ref.step(np.array(action, dtype=np.float32))
+        assert not term and not trunc
+        obs.append(o)
+        rewards.append(r)
+    return np.array(obs), np.array(rewards)
+
+
+def _jax_transitions(
+    env: Pendulum, states: np.ndarray, actions: np.ndarray, use_jit: bool
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def one(state, action):
+        next_state = env.step(env.reset_to(state[0], state[1]), action)
+        return next_state.obs, next_state.reward, next_state.done
+
+    fn = jax.vmap(one)
+    if use_jit:
+        fn = jax.jit(fn)
+    obs, reward, done = fn(jnp.asarray(states, jnp.float32), jnp.asarray(actions, jnp.float32))
+    return np.asarray(obs), np.asarray(reward), np.asarray(done)
+
+
+@pytest.mark.parametrize("use_jit", [True, False], ids=["jit", "nojit"])
+def test_random_transitions_match_gymnasium(use_jit: bool) -> None:
+    rng = np.random.default_rng(0)
+    n = 1200
+    # θ beyond ±π (unwrapped, as gymnasium keeps it), θ̇ beyond ±max_speed (clipped),
+    # torques beyond ±max_torque (clipped before the cost).
+    states = np.stack([rng.uniform(-3 * np.pi, 3 * np.pi, n), rng.uniform(-10, 10, n)], axis=1)
+    states = states.astype(np.float32)
+    actions = rng.uniform(-3.0, 3.0, (n, 1)).astype(np.float32)
+    ref_obs, ref_reward = _gym_transitions(states, actions)
+    obs, reward, done = _jax_transitions(Pendulum(), states, actions, use_jit)
+
+    np.testing.assert_allclose(obs, ref_obs, atol=ATOL, rtol=0)
+    np.testing.assert_allclose(reward, ref_reward, atol=ATOL, rtol=0)
+    np.testing.assert_array_equal(done, 0.0)
+    assert np.sum(np.abs(ref_obs[:, 2]) == np.float32(8.0)) > 50  # speed clipping exercised
+
+
+def test_episodes_from_gymnasium_resets_match() -> None:
+    """Start states drawn by gymnasium's own reset; random torques; re-synced every step."""
+    ref = gym.make("Pendulum-v1").unwrapped
+    rng = np.random.default_rng(1)
+    states, actions, ref_obs, ref_reward = [], [], [], []
+    for episode in range(6):
+        ref.reset(seed=episode)
+        ref.state = np.asarray(ref.state, dtype=np.float32)
+        for _ in range(200):
+            action = rng.uniform(-2.0, 2.0, (1,)).astype(np.float32)
+            states.append(np.array(ref.state, dtype=np.float32))
+            actions.append(action)
+            o, r, _, _, _ = ref.step(action)
+            ref_obs.append(o)
+            ref_reward.append(r)
+    obs, reward, _ = _jax_transitions(Pendulum(), np.array(states), np.array(actions), use_jit=True)
+    assert len(states) >= 1000
+    np.testing.assert_allclose(obs, np.array(ref_obs), atol=ATOL, rtol=0)
+    np.testing.assert_allclose(reward, np.array(ref_reward), atol=ATOL, rtol=0)
+
+
+def test_reset_distribution_and_time_limit() -> None:
+    env = envs.make("pendulum")
+    assert tuple(map(list, envs.action_bounds(env))) == ([-2.0], [2.0])
+    states = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(0), 4000))
+    theta = np.arctan2(np.asarray(states.obs[:, 1]), np.asarray(states.obs[:, 0]))
+    theta_dot = np.asarray(states.obs[:, 2])
+    assert states.obs.shape == (4000, 3)
+    assert np.all(np.abs(theta_dot) <= 1.0) and np.abs(theta_dot).max() > 0.99
+    assert np.abs(theta).max() > 3.1  # θ ~ U(-π, π)
+
+    def run(key):
+        def body(state, _):
+            state = env.step(state, jnp.zeros(1))
+            return state, (state.done, state.info["truncation"])
+
+        return jax.lax.scan(body, env.reset(key), None, length=200)[1]
+
+    done, truncation = jax.jit(run)(jax.random.PRNGKey(0))
+    assert float(done[:-1].max()) == 0.0 and float(done[-1]) == 1.0
+    assert float(truncation[-1]) == 1.0
