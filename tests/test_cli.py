@@ -24,15 +24,16 @@ from std3_jax.config import TrainConfig, parse_override
         (["--set", "gamma=1.5"], "gamma must be in [0.0, 1.0]"),
         (["--set", "warmup_steps=-1"], "warmup_steps must be in [1, total_steps)"),
         (["--set", "no_such_field=1"], "unknown config field 'no_such_field'"),
-        (["--eval-every", "3000"], "must be a multiple of eval_every"),
+        (["--eval-every", "7000"], "must be a multiple of eval_every"),
     ],
 )
-def test_invalid_input_fails_before_compiling(argv, message, capsys):
+def test_invalid_input_fails_before_compiling(argv, message, capsys, tmp_path):
     start = time.time()
-    assert train.main(argv + ["--out", "/nonexistent/never-written"]) == 2
+    assert train.main(argv + ["--out", str(tmp_path / "never-written")]) == 2
     err = capsys.readouterr().err
     assert message in err, err
     assert time.time() - start < 10  # nothing was compiled
+    assert not (tmp_path / "never-written").exists()  # nothing was written
 
 
 def test_overrides_are_typed():
