@@ -142,7 +142,7 @@ def agreement_with_mujoco(name: str, backends: list[str], seconds: float) -> dic
     """
     reference = final_positions(name, "mjx", seconds)
     env = envs.make(name, backend="mjx").unwrapped
-    q0 = np.asarray(env.sys.init_q)
+    q0 = np.array(env.sys.init_q)
     if name == "inverted_pendulum_swingup":
         q0[1] = np.pi
     scale = max(float(np.linalg.norm(reference - q0)), 1e-3)
