@@ -28,20 +28,7 @@ import numpy as np
 import envs
 from envs.brax_envs import BACKENDS, DEFAULT_BACKENDS
 
-BRAX_NAMES = (
-    "ant",
-    "halfcheetah",
-    "hopper",
-    "humanoid",
-    "humanoidstandup",
-    "inverted_pendulum",
-    "inverted_double_pendulum",
-    "pusher",
-    "reacher",
-    "swimmer",
-    "walker2d",
-    "inverted_pendulum_swingup",
-)
+BRAX_NAMES = (*envs.registry.BRAX_NAMES, "inverted_pendulum_swingup")
 JAX_NAMES = ("mountain_car_continuous", "pendulum")  # pure-JAX, no physics backend
 
 

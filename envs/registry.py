@@ -31,7 +31,8 @@ class EnvSpec:
     kwargs: tuple[tuple[str, Any], ...] = ()
 
 
-_BRAX_NAMES = (
+# The Brax physics tasks, by their Brax names.
+BRAX_NAMES = (
     "ant",
     "halfcheetah",
     "hopper",
@@ -51,7 +52,7 @@ _REGISTRY: dict[str, EnvSpec] = {
     "inverted_pendulum_swingup": EnvSpec("envs.swingup:make_swingup", 1000),
     "highway_overtaking": EnvSpec("envs.highway.scenarios:make_overtaking", 600),
     "highway_driving": EnvSpec("envs.highway.scenarios:make_driving", 5000),
-    **{name: EnvSpec("envs.brax_envs:make_brax", 1000, (("name", name),)) for name in _BRAX_NAMES},
+    **{name: EnvSpec("envs.brax_envs:make_brax", 1000, (("name", name),)) for name in BRAX_NAMES},
 }
 
 
