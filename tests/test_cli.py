@@ -1,10 +1,8 @@
 """The command line: bad input fails fast with a message saying what is allowed."""
 
-import time
-
 import pytest
 
-from std3_jax import train
+from std3_jax import experiment, train
 from std3_jax.config import TrainConfig, parse_override
 
 
@@ -27,12 +25,14 @@ from std3_jax.config import TrainConfig, parse_override
         (["--eval-every", "7000"], "must be a multiple of eval_every"),
     ],
 )
-def test_invalid_input_fails_before_compiling(argv, message, capsys, tmp_path):
-    start = time.time()
+def test_invalid_input_fails_before_compiling(argv, message, capsys, tmp_path, monkeypatch):
+    def must_not_train(*args, **kwargs):
+        raise AssertionError("training started: the bad input was not caught before compiling")
+
+    monkeypatch.setattr(experiment, "run", must_not_train)
     assert train.main(argv + ["--out", str(tmp_path / "never-written")]) == 2
     err = capsys.readouterr().err
     assert message in err, err
-    assert time.time() - start < 10  # nothing was compiled
     assert not (tmp_path / "never-written").exists()  # nothing was written
 
 

@@ -21,17 +21,14 @@ def counter_envs():
     )
 
 
-def test_evaluation_counts_only_up_to_the_first_termination():
-    envs.register(
-        "counter_nan",
-        envs.EnvSpec("counter_env:CounterEnv", 10, (("terminate_at", 3), ("nan_after_done", True))),
-    )
+def _tiny_trainer_state(env_name, warmup_steps, eval_episodes):
+    """A td3 trainer with 4-unit networks on `env_name`, after its warm-up scan."""
     config = TrainConfig(
-        env="counter_nan",
-        total_steps=12,
-        warmup_steps=10,
+        env=env_name,
+        total_steps=warmup_steps + 2,
+        warmup_steps=warmup_steps,
         eval_every=2,
-        eval_episodes=3,
+        eval_episodes=eval_episodes,
         batch_size=4,
         buffer_size=64,
         actor_hidden=(4,),
@@ -39,6 +36,15 @@ def test_evaluation_counts_only_up_to_the_first_termination():
     )
     trainer = make_train(config)
     state = jax.jit(trainer.init)(jax.random.PRNGKey(0), make_hyperparams(config, "td3"))
+    return trainer, state
+
+
+def test_evaluation_counts_only_up_to_the_first_termination():
+    envs.register(
+        "counter_nan",
+        envs.EnvSpec("counter_env:CounterEnv", 10, (("terminate_at", 3), ("nan_after_done", True))),
+    )
+    trainer, state = _tiny_trainer_state("counter_nan", warmup_steps=10, eval_episodes=3)
     _, evals = jax.jit(trainer.evaluate)(state)
     # 10-step scan, termination at step 3, NaN rewards and observations afterwards.
     np.testing.assert_array_equal(evals.episode_returns, 3.0)
@@ -47,19 +53,7 @@ def test_evaluation_counts_only_up_to_the_first_termination():
 
 
 def _warmup_buffer(env_name, steps=12):
-    config = TrainConfig(
-        env=env_name,
-        total_steps=steps + 2,
-        warmup_steps=steps,
-        eval_every=2,
-        eval_episodes=1,
-        batch_size=4,
-        buffer_size=64,
-        actor_hidden=(4,),
-        critic_hidden=(4,),
-    )
-    trainer = make_train(config)
-    state = jax.jit(trainer.init)(jax.random.PRNGKey(0), make_hyperparams(config, "td3"))
+    _, state = _tiny_trainer_state(env_name, warmup_steps=steps, eval_episodes=1)
     n = int(state.buffer.size)
     return jax.tree.map(lambda x: np.asarray(x[:n]), state.buffer.data)
 
