@@ -31,13 +31,16 @@ BACKENDS = ("generalized", "positional", "spring", "mjx")
 # run 1 m past the rail end and the pole spin at 100 rad/s under random actions), so it
 # takes the fastest of the others, mjx. Spring and positional are also the least faithful
 # to MuJoCo (`--agreement` in the benchmark); pass `backend=` to choose another.
+# inverted_pendulum is the third exception, chosen by learning, not speed: TD3, 3 seeds,
+# 30 000 steps (quick preset) reached eval returns of 38-67 on spring but 1000 (the
+# maximum) on generalized in all three seeds by 15 000 steps.
 DEFAULT_BACKENDS: dict[str, str] = {
     "ant": "spring",
     "halfcheetah": "spring",
     "hopper": "spring",
     "humanoid": "spring",
     "humanoidstandup": "spring",
-    "inverted_pendulum": "spring",
+    "inverted_pendulum": "generalized",
     "inverted_double_pendulum": "spring",
     "pusher": "spring",
     "reacher": "spring",
