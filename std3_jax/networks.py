@@ -111,3 +111,8 @@ class TwinCritic(nn.Module):
             axis_size=2,
         )
         return twin(self.hidden_sizes, 1)(x)[..., 0, :]
+
+
+def to_env_units(action: jax.Array, low: jax.Array, high: jax.Array) -> jax.Array:
+    """Rescale an agent action in [−1, 1] linearly to the env's box [low, high]."""
+    return low + (action + 1.0) * 0.5 * (high - low)

@@ -11,7 +11,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from std3_jax import checkpoint, normalization
-from std3_jax.networks import Actor
+from std3_jax.networks import Actor, to_env_units
 
 
 def load_policy(
@@ -58,6 +58,6 @@ def load_policy(
         if normalize:
             obs = normalization.normalize_obs(rms, obs, clip)
         action = actor.apply(params, obs)
-        return low + (action + 1.0) * 0.5 * (high - low)
+        return to_env_units(action, low, high)
 
     return policy

@@ -22,7 +22,7 @@ from flax import struct
 
 import envs
 from envs.wrappers import FreshAutoResetWrapper
-from std3_jax import buffer, normalization, roughness, schedules
+from std3_jax import buffer, networks, normalization, roughness, schedules
 from std3_jax.config import TrainConfig
 from std3_jax.evaluation import EpisodeMetrics, make_episode_runner
 from std3_jax.losses import make_losses
@@ -183,7 +183,7 @@ def make_train(config: TrainConfig, *, with_smoothing: bool = True) -> Trainer:
     penalty_weights = roughness.normalized_weights(action_low, action_high)
 
     def to_env_units(action: jax.Array) -> jax.Array:
-        return action_low + (action + 1.0) * 0.5 * (action_high - action_low)
+        return networks.to_env_units(action, action_low, action_high)
 
     def normalized_obs(state: TrainState, obs: jax.Array) -> jax.Array:
         if not config.normalize_obs:
