@@ -11,10 +11,19 @@ with contextlib.redirect_stdout(io.StringIO()):
 from envs.registry import (  # noqa: E402
     EnvSpec,
     action_bounds,
+    check_backend,
     get_spec,
     make,
     register,
     registered_names,
 )
 
-__all__ = ["EnvSpec", "action_bounds", "get_spec", "make", "register", "registered_names"]
+__all__ = [
+    "EnvSpec",
+    "action_bounds",
+    "check_backend",
+    "get_spec",
+    "make",
+    "register",
+    "registered_names",
+]

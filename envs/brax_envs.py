@@ -20,7 +20,9 @@ import numpy as np
 from brax import fluid as brax_fluid
 from brax.envs.base import Env, PipelineEnv, Wrapper
 
-BACKENDS = ("generalized", "positional", "spring", "mjx")
+from envs.registry import PHYSICS_BACKENDS, check_backend
+
+BACKENDS = PHYSICS_BACKENDS
 
 # Default backend per env: the one with the most env-steps/s at 64 vmapped envs (it also
 # wins at 1 and 8 envs) in `python -m benchmarks.env_throughput` (jit of a 200-step
@@ -48,9 +50,6 @@ DEFAULT_BACKENDS: dict[str, str] = {
     "walker2d": "spring",
     "inverted_pendulum_swingup": "mjx",
 }
-
-# Backends a task's constructor accepts, where Brax restricts them.
-SUPPORTED_BACKENDS: dict[str, tuple[str, ...]] = {"swimmer": ("generalized",)}
 
 # Tasks whose `step` maps an action in [-1, 1] onto the actuator ctrl_range itself.
 _RESCALED_IN_STEP = frozenset({"humanoid", "humanoidstandup", "inverted_pendulum", "pusher"})
@@ -128,10 +127,6 @@ def make_brax(name: str, backend: str | None = None, **kwargs: Any) -> BraxEnv:
       The env, with an `action_bounds` attribute.
     """
     backend = default_backend(name) if backend is None else backend
-    supported = SUPPORTED_BACKENDS.get(name, BACKENDS)
-    if backend not in supported:
-        raise ValueError(
-            f"backend {backend!r} is not available for {name!r}; use one of {supported}"
-        )
+    check_backend(name, backend)
     env = brax.envs.get_environment(name, backend=backend, **kwargs)
     return BraxEnv(env, name, brax_action_bounds(name, env))

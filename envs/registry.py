@@ -24,11 +24,18 @@ class EnvSpec:
       factory: "module:callable" returning an (un-time-limited) `brax.envs.Env`.
       episode_length: the time limit k_M; reaching it is a *truncation*, not a termination.
       kwargs: default keyword arguments for the factory, overridable in `make`.
+      backends: the physics backends the factory takes as `backend=`; empty for the
+        pure-JAX envs, which have none to choose.
     """
 
     factory: str
     episode_length: int
     kwargs: tuple[tuple[str, Any], ...] = ()
+    backends: tuple[str, ...] = ()
+
+
+# Brax's physics pipelines.
+PHYSICS_BACKENDS = ("generalized", "positional", "spring", "mjx")
 
 
 # The Brax physics tasks, by their Brax names.
@@ -49,10 +56,20 @@ BRAX_NAMES = (
 _REGISTRY: dict[str, EnvSpec] = {
     "pendulum": EnvSpec("envs.pendulum:Pendulum", 200),
     "mountain_car_continuous": EnvSpec("envs.mountain_car:MountainCarContinuous", 999),
-    "inverted_pendulum_swingup": EnvSpec("envs.swingup:make_swingup", 1000),
+    "inverted_pendulum_swingup": EnvSpec(
+        "envs.swingup:make_swingup", 1000, backends=PHYSICS_BACKENDS
+    ),
     "highway_overtaking": EnvSpec("envs.highway.scenarios:make_overtaking", 600),
     "highway_driving": EnvSpec("envs.highway.scenarios:make_driving", 5000),
-    **{name: EnvSpec("envs.brax_envs:make_brax", 1000, (("name", name),)) for name in BRAX_NAMES},
+    **{
+        name: EnvSpec(
+            "envs.brax_envs:make_brax",
+            1000,
+            (("name", name),),
+            backends=("generalized",) if name == "swimmer" else PHYSICS_BACKENDS,
+        )
+        for name in BRAX_NAMES
+    },
 }
 
 
@@ -74,6 +91,20 @@ def get_spec(name: str) -> EnvSpec:
         valid = ", ".join(registered_names())
         raise ValueError(f"unknown env {name!r}; valid names are: {valid}")
     return _REGISTRY[name]
+
+
+def check_backend(name: str, backend: str | None) -> None:
+    """Raise a `ValueError` saying what is allowed unless `backend` is None (the env's
+    default) or one of the physics backends that env `name` accepts."""
+    if backend is None:
+        return
+    valid = get_spec(name).backends
+    if not valid:
+        raise ValueError(f"env {name!r} is pure JAX and has no physics backend to choose")
+    if backend not in valid:
+        raise ValueError(
+            f"backend {backend!r} is not available for {name!r}; valid: {', '.join(valid)}"
+        )
 
 
 def _resolve(factory: str) -> Callable[..., brax_base.Env]:
@@ -101,6 +132,7 @@ def make(name: str, *, episode_length: int | None = None, **overrides: Any) -> b
     length = spec.episode_length if episode_length is None else int(episode_length)
     if length <= 0:
         raise ValueError(f"episode_length must be a positive number of steps, got {length}")
+    check_backend(name, overrides.get("backend"))
     kwargs = {**dict(spec.kwargs), **overrides}
     env = _resolve(spec.factory)(**kwargs)
     return brax_training.EpisodeWrapper(env, episode_length=length, action_repeat=1)

@@ -27,6 +27,7 @@ class TrainConfig:
     """
 
     env: str = "pendulum"
+    backend: str | None = None  # physics backend of a Brax env; None: the env's default
     # --- budget (static)
     total_steps: int = 100_000
     warmup_steps: int = 10_000
@@ -95,12 +96,13 @@ def _in_range(name: str, value: float, lo: float, hi: float, why: str = "") -> N
 
 def validate(config: TrainConfig) -> None:
     """Raise ValueError naming the first field that is out of range and what is allowed."""
-    from envs import registered_names
+    from envs import check_backend, registered_names
 
     if config.env not in registered_names():
         raise ValueError(
             f"unknown env {config.env!r}; valid names are: {', '.join(registered_names())}"
         )
+    check_backend(config.env, config.backend)
     for name in ("total_steps", "eval_every", "eval_episodes", "batch_size", "buffer_size"):
         _positive_int(name, getattr(config, name))
     _positive_int("policy_delay", config.policy_delay)
@@ -200,6 +202,8 @@ def parse_assignment(config: TrainConfig, assignment: str) -> tuple[str, Any]:
         value = tuple(int(v) for v in raw.replace("x", ",").split(",") if v)
     elif key == "episode_length":
         value = None if raw.lower() == "none" else int(raw)
+    elif key == "backend":
+        value = None if raw.lower() == "none" else raw
     elif isinstance(current, int):
         value = int(float(raw)) if "e" in raw.lower() else int(raw)
     elif isinstance(current, float):

@@ -171,6 +171,7 @@ def run(
         "runs": [{"variant": v, "seed": s} for v, s in run_set.runs],
         "env": {
             "name": config.env,
+            "backend": env_info.backend,
             "observation_size": env_info.observation_size,
             "action_low": env_info.action_low.tolist(),
             "action_high": env_info.action_high.tolist(),

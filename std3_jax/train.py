@@ -21,6 +21,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--env", default="pendulum", help="environment name (see envs.make)")
     parser.add_argument(
+        "--backend",
+        default=None,
+        help="physics backend of a Brax env: generalized, positional, spring or mjx "
+        "(default: the env's measured default)",
+    )
+    parser.add_argument(
         "--variant", default=DEFAULT_VARIANTS, help="comma-separated variants, e.g. td3,std3_c_lin"
     )
     parser.add_argument("--seeds", type=int, default=3, help="seeds per variant")
@@ -64,6 +70,8 @@ def resolve(args: argparse.Namespace):
         changes["total_steps"] = args.total_steps
     if args.eval_every is not None:
         changes["eval_every"] = args.eval_every
+    if args.backend is not None:
+        changes["backend"] = args.backend
     for assignment in args.set:  # applied together, then validated once
         key, value = parse_assignment(config, assignment)
         changes[key] = value
@@ -111,10 +119,8 @@ def main(argv: list[str] | None = None) -> int:
     enable_compilation_cache()
     from std3_jax import experiment, summary
 
-    print(
-        f"training {variants} × {seeds} seeds on {config.env} for {config.total_steps} steps "
-        f"→ {out}"
-    )
+    on = config.env if config.backend is None else f"{config.env} ({config.backend})"
+    print(f"training {variants} × {seeds} seeds on {on} for {config.total_steps} steps → {out}")
     try:
         result = experiment.run(
             config, variants, seeds, out, resume=bool(args.resume), progress=not args.no_progress

@@ -103,11 +103,13 @@ class EnvInfo(NamedTuple):
     action_low: np.ndarray
     action_high: np.ndarray
     episode_length: int
+    backend: str  # the physics backend in use ("jax" for the pure-JAX envs)
 
 
 def make_env(config: TrainConfig) -> tuple[Env, EnvInfo]:
     """The time-limited env of `config` and its static sizes and action bounds."""
-    env = envs.make(config.env, episode_length=config.episode_length)
+    overrides = {} if config.backend is None else {"backend": config.backend}
+    env = envs.make(config.env, episode_length=config.episode_length, **overrides)
     low, high = envs.action_bounds(env)
     return env, EnvInfo(
         observation_size=int(env.observation_size),
@@ -115,6 +117,7 @@ def make_env(config: TrainConfig) -> tuple[Env, EnvInfo]:
         action_low=low,
         action_high=high,
         episode_length=int(env.episode_length),
+        backend=str(env.backend),
     )
 
 

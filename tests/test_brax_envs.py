@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 import envs
-from envs.brax_envs import BACKENDS, DEFAULT_BACKENDS, SUPPORTED_BACKENDS, make_brax
+from envs.brax_envs import BACKENDS, DEFAULT_BACKENDS, make_brax
 
 BRAX_NAMES = (
     "ant",
@@ -49,7 +49,7 @@ def test_every_brax_name_is_registered() -> None:
 def test_default_backend_override_and_action_bounds(name: str) -> None:
     env = envs.make(name)
     assert env.backend == DEFAULT_BACKENDS[name]
-    supported = SUPPORTED_BACKENDS.get(name, BACKENDS)
+    supported = envs.get_spec(name).backends
     others = [b for b in supported if b != DEFAULT_BACKENDS[name]]
     if others:
         assert envs.make(name, backend=others[0]).backend == others[0]
@@ -65,8 +65,10 @@ def test_default_backend_override_and_action_bounds(name: str) -> None:
 
 
 def test_unknown_backend_is_rejected() -> None:
-    with pytest.raises(ValueError, match="not available"):
+    with pytest.raises(ValueError, match="not available.*valid: generalized, positional"):
         make_brax("hopper", backend="bullet")
+    with pytest.raises(ValueError, match="pure JAX"):
+        envs.make("pendulum", backend="mjx")
 
 
 def _rollout(env, key: jax.Array, actions: jax.Array):
@@ -111,7 +113,7 @@ def test_reset_and_step_under_jit_and_vmap(name: str) -> None:
 @pytest.mark.parametrize("name", BRAX_NAMES)
 def test_every_backend_steps_finite(name: str, backend: str) -> None:
     """Every (env, backend): one env under plain jit, and 4 under jit of vmap, 20 steps."""
-    if backend not in SUPPORTED_BACKENDS.get(name, BACKENDS):
+    if backend not in envs.get_spec(name).backends:
         pytest.skip(f"Brax's {name} does not support {backend}")
     env = envs.make(name, backend=backend)
     keys = jax.random.split(jax.random.PRNGKey(0), 4)

@@ -4,6 +4,7 @@ import pytest
 
 from std3_jax import experiment, train
 from std3_jax.config import TrainConfig, parse_override
+from std3_jax.trainer import make_env
 
 
 @pytest.mark.parametrize(
@@ -23,6 +24,12 @@ from std3_jax.config import TrainConfig, parse_override
         (["--set", "warmup_steps=-1"], "warmup_steps must be in [1, total_steps)"),
         (["--set", "no_such_field=1"], "unknown config field 'no_such_field'"),
         (["--eval-every", "7000"], "must be a multiple of eval_every"),
+        (
+            ["--env", "hopper", "--backend", "bullet"],
+            "backend 'bullet' is not available for 'hopper'; valid: generalized, positional",
+        ),
+        (["--env", "swimmer", "--set", "backend=mjx"], "valid: generalized"),
+        (["--backend", "mjx"], "env 'pendulum' is pure JAX and has no physics backend"),
     ],
 )
 def test_invalid_input_fails_before_compiling(argv, message, capsys, tmp_path, monkeypatch):
@@ -46,6 +53,16 @@ def test_overrides_are_typed():
     assert config.total_steps == 30_000
 
 
+def test_backend_flag_reaches_the_env():
+    config, *_ = train.resolve(
+        train.build_parser().parse_args(["--env", "inverted_pendulum", "--backend", "spring"])
+    )
+    assert config.backend == "spring"
+    assert make_env(config)[1].backend == "spring"
+    assert make_env(config.replace(backend=None))[1].backend == "generalized"  # the default
+    assert parse_override(config, "backend=none").backend is None
+
+
 def test_help_lists_the_flags(capsys):
     with pytest.raises(SystemExit):
         train.main(["--help"])
@@ -60,5 +77,6 @@ def test_help_lists_the_flags(capsys):
         "--preset",
         "--set",
         "--resume",
+        "--backend",
     ):
         assert flag in out

@@ -1,0 +1,111 @@
+"""Learning checks on the physics envs, per backend (issue: environments at paper settings).
+
+For each backend, trains `--variants` × `--seeds` on `--env` with the `quick` preset (or the
+given budget) through `experiment.run`, the same program as `python -m std3_jax.train`,
+and appends one JSON line per backend to `--results`: each seed's eval-return trace and
+best eval return, how many seeds reached `--threshold`, and the paper-protocol summary
+(return and roughness per variant, % vs TD3).
+
+    # inverted_pendulum: TD3 solves it on generalized but not on spring
+    python benchmarks/learning_envs.py --env inverted_pendulum --variants td3 \
+        --backends generalized,spring --seeds 3 --total-steps 30000 --threshold 900
+    # the swing-up: STD3_C,lin against TD3
+    python benchmarks/learning_envs.py --env inverted_pendulum_swingup \
+        --variants td3,std3_c_lin --backends mjx --seeds 3 --total-steps 100000
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import os
+import platform
+import time
+
+from std3_jax import experiment, presets
+from std3_jax.config import parse_assignment
+
+
+def _seed_traces(out_dir: str) -> dict[str, dict[str, list[list[float]]]]:
+    """variant → seed → [[step, eval_return], ...] from the run's metrics.csv."""
+    traces: dict[str, dict[str, list[list[float]]]] = {}
+    with open(os.path.join(out_dir, "metrics.csv")) as f:
+        for row in csv.DictReader(f):
+            seed_trace = traces.setdefault(row["variant"], {}).setdefault(row["seed"], [])
+            seed_trace.append([int(float(row["step"])), round(float(row["eval_return"]), 1)])
+    return traces
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--env", default="inverted_pendulum")
+    parser.add_argument("--variants", default="td3")
+    parser.add_argument("--backends", default="generalized,spring")
+    parser.add_argument("--seeds", type=int, default=3)
+    parser.add_argument("--total-steps", type=int, default=None)
+    parser.add_argument("--threshold", type=float, default=None, help="a 'solved' eval return")
+    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    parser.add_argument("--out", default="runs/learning_envs")
+    parser.add_argument("--results", default="benchmarks/results_learning_envs.jsonl")
+    args = parser.parse_args()
+
+    base = presets.preset(args.env, "quick")
+    changes = dict(parse_assignment(base, a) for a in args.set)
+    if args.total_steps is not None:
+        changes["total_steps"] = args.total_steps
+    base = base.replace(**changes) if changes else base
+    configs = [base.replace(backend=b) for b in args.backends.split(",")]  # all checked first
+
+    for config in configs:
+        out = os.path.join(args.out, f"{config.env}_{config.backend}")
+        t0 = time.time()
+        result = experiment.run(
+            config, args.variants, args.seeds, out, progress=False, make_plots=False
+        )
+        traces = _seed_traces(out)
+        best = {
+            v: {s: max(r for _, r in t) for s, t in by_seed.items()}
+            for v, by_seed in traces.items()
+        }
+        line = {
+            "env": config.env,
+            "backend": config.backend,
+            "variants": args.variants.split(","),
+            "seeds": args.seeds,
+            "total_steps": config.total_steps,
+            "warmup_steps": config.warmup_steps,
+            "eval_every": config.eval_every,
+            "best_eval_return": best,
+            "summary": {
+                v: {
+                    k: s[k]
+                    for k in (
+                        "return_mean",
+                        "return_std",
+                        "roughness_mean",
+                        "roughness_std",
+                        "return_change_pct",
+                        "roughness_change_pct",
+                        "median_seed_return",
+                    )
+                    if k in s
+                }
+                for v, s in result["variants"].items()
+            },
+            "eval_returns": traces,
+            "wall_s": round(time.time() - t0, 1),
+            "machine": f"{platform.machine()} {os.cpu_count()} cpus",
+        }
+        if args.threshold is not None:
+            line["threshold"] = args.threshold
+            line["seeds_reaching_threshold"] = {
+                v: sum(r >= args.threshold for r in seeds.values()) for v, seeds in best.items()
+            }
+        print(json.dumps(line), flush=True)
+        with open(args.results, "a") as f:
+            f.write(json.dumps(line) + "\n")
+
+
+if __name__ == "__main__":
+    main()
