@@ -23,7 +23,7 @@ import os
 import platform
 import time
 
-from std3_jax import experiment, presets
+from std3_jax import experiment, presets, train
 from std3_jax.config import parse_assignment
 
 
@@ -56,6 +56,8 @@ def main() -> None:
         changes["total_steps"] = args.total_steps
     base = base.replace(**changes) if changes else base
     configs = [base.replace(backend=b) for b in args.backends.split(",")]  # all checked first
+    train.use_all_cores()  # as `python -m std3_jax.train` does
+    train.enable_compilation_cache()
 
     for config in configs:
         out = os.path.join(args.out, f"{config.env}_{config.backend}")
