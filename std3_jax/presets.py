@@ -55,9 +55,12 @@ _NORMALIZATION = {
     "pendulum": dict(normalize_obs=True, normalize_reward=True),
 }
 
-# CPU-sized budgets that still show the method's effect.
+# CPU-sized budgets that still show the method's effect. The swing-up's is measured (README,
+# "Learning on the swing-up"): at 30 000 steps one TD3 seed in three is still hanging; at
+# 100 000 every seed of td3 and std3_c_lin holds the pole up (~960 of 1000).
 _QUICK: dict[str, dict[str, Any]] = {
     "pendulum": dict(total_steps=25_000, warmup_steps=10_000, eval_every=500),
+    "inverted_pendulum_swingup": dict(total_steps=100_000, warmup_steps=5_000, eval_every=5_000),
 }
 _QUICK_DEFAULT = dict(total_steps=30_000, warmup_steps=5_000, eval_every=5_000)
 

@@ -1,0 +1,53 @@
+"""Presets: `paper` carries SPEC §2's table; `quick` is a smaller, valid budget for every env."""
+
+import pytest
+
+import envs
+from std3_jax import presets
+from std3_jax.config import TrainConfig
+
+# SPEC §2 (the paper's Tables 1, 3, 4): steps, γ, buffer, noise (type, σ), (ρ_m, ρ_M).
+PAPER_TABLE = {
+    "ant": (1_000_000, 0.98, 200_000, ("gaussian", 0.1), (0.36, 0.4)),
+    "hopper": (1_000_000, 0.98, 200_000, ("gaussian", 0.1), (0.04, 0.05)),
+    "walker2d": (1_000_000, 0.98, 200_000, ("gaussian", 0.1), (0.16, 0.18)),
+    "inverted_double_pendulum": (1_000_000, 0.98, 200_000, ("gaussian", 0.1), (0.08, 0.09)),
+    "inverted_pendulum_swingup": (500_000, 0.98, 200_000, ("gaussian", 0.1), (0.08, 0.1)),
+    "pendulum": (100_000, 0.98, 200_000, ("gaussian", 0.1), (0.08, 0.1)),
+    "mountain_car_continuous": (500_000, 0.99, 1_000_000, ("ou", 0.5), (0.004, 0.005)),
+}
+
+
+@pytest.mark.parametrize("env", sorted(PAPER_TABLE))
+def test_paper_preset_is_the_spec_table(env: str) -> None:
+    steps, gamma, buffer, (noise_type, sigma), (rho_min, rho_max) = PAPER_TABLE[env]
+    config = presets.preset(env, "paper")
+    assert (config.total_steps, config.gamma, config.buffer_size) == (steps, gamma, buffer)
+    assert (config.noise_type, config.exploration_noise) == (noise_type, sigma)
+    assert (config.rho_min, config.rho_max) == (rho_min, rho_max)
+    assert config.smoothing_weight == 0.2  # λ of fix
+    assert (config.f_p1, config.lin_max_weight) == (0.6, 0.4)
+    assert (config.adapt_init_weight, config.adapt_min_weight, config.adapt_max_weight) == (
+        1e-4,
+        1e-6,
+        1.0,
+    )
+    assert (config.eval_every, config.eval_episodes) == (5_000, 5)  # k_e, E
+    if noise_type == "ou":
+        assert config.ou_theta == 0.15
+
+
+@pytest.mark.parametrize("env", envs.registered_names())
+def test_quick_preset_is_a_smaller_valid_budget(env: str) -> None:
+    quick, paper = presets.preset(env, "quick"), presets.preset(env, "paper")
+    assert isinstance(quick, TrainConfig)  # constructed, so validated
+    assert quick.total_steps < paper.total_steps
+    assert quick.num_chunks >= 1
+    # Only the budget differs: the method's hyperparameters are the paper's.
+    same = ("gamma", "buffer_size", "noise_type", "smoothing_weight", "f_p1", "rho_min")
+    assert all(getattr(quick, k) == getattr(paper, k) for k in same)
+
+
+def test_unknown_preset_lists_the_valid_ones() -> None:
+    with pytest.raises(ValueError, match="valid presets are: paper, quick"):
+        presets.preset("pendulum", "fast")
