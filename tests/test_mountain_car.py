@@ -1,9 +1,5 @@
-"""`mountain_car_continuous` against gymnasium `MountainCarContinuous-v0`, one transition at a time.
-
-Gymnasium works partly in float64, our port in float32, so every transition starts from
-the *same* float32 state on both sides (`env.unwrapped.state` / `reset_to`) and is compared
-on its own.
-"""
+"""`mountain_car_continuous` against gymnasium `MountainCarContinuous-v0`, one transition at
+a time, each from the same float32 state on both sides (see `gym_parity`)."""
 
 from __future__ import annotations
 
@@ -12,42 +8,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from gym_parity import gym_transitions, jax_transitions
 
 import envs
 from envs.mountain_car import MountainCarContinuous
 
 ATOL = 1e-5
-
-
-def _gym_transitions(
-    states: np.ndarray, actions: np.ndarray
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Gymnasium's (obs, reward, terminated) for each (state, action), each from `state`."""
-    ref = gym.make("MountainCarContinuous-v0").unwrapped
-    ref.reset(seed=0)
-    obs, rewards, terminated = [], [], []
-    for state, action in zip(states, actions, strict=True):
-        ref.state = np.array(state, dtype=np.float32)
-        o, r, term, trunc, _ = ref.step(np.array(action, dtype=np.float32))
-        assert not trunc
-        obs.append(o)
-        rewards.append(r)
-        terminated.append(term)
-    return np.array(obs), np.array(rewards), np.array(terminated)
-
-
-def _jax_transitions(
-    env: MountainCarContinuous, states: np.ndarray, actions: np.ndarray, use_jit: bool
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    def one(state, action):
-        next_state = env.step(env.reset_to(state[0], state[1]), action)
-        return next_state.obs, next_state.reward, next_state.done
-
-    fn = jax.vmap(one)
-    if use_jit:
-        fn = jax.jit(fn)
-    obs, reward, done = fn(jnp.asarray(states, jnp.float32), jnp.asarray(actions, jnp.float32))
-    return np.asarray(obs), np.asarray(reward), np.asarray(done)
 
 
 def _random_states(rng: np.random.Generator, n: int) -> tuple[np.ndarray, np.ndarray]:
@@ -66,8 +32,8 @@ def _random_states(rng: np.random.Generator, n: int) -> tuple[np.ndarray, np.nda
 def test_random_transitions_match_gymnasium(use_jit: bool) -> None:
     states, actions = _random_states(np.random.default_rng(0), 1000)
     assert len(states) >= 1000
-    ref_obs, ref_reward, ref_term = _gym_transitions(states, actions)
-    obs, reward, done = _jax_transitions(MountainCarContinuous(), states, actions, use_jit)
+    ref_obs, ref_reward, ref_term = gym_transitions("MountainCarContinuous-v0", states, actions)
+    obs, reward, done = jax_transitions(MountainCarContinuous(), states, actions, use_jit)
 
     np.testing.assert_allclose(obs, ref_obs, atol=ATOL, rtol=0)
     np.testing.assert_allclose(reward, ref_reward, atol=ATOL, rtol=0)
@@ -96,7 +62,7 @@ def test_episodes_from_gymnasium_resets_match() -> None:
             ref_term.append(term)
             if term:
                 break
-    obs, reward, done = _jax_transitions(
+    obs, reward, done = jax_transitions(
         MountainCarContinuous(), np.array(states), np.array(actions), use_jit=True
     )
     assert len(states) >= 1000

@@ -1,9 +1,5 @@
-"""`pendulum` against gymnasium `Pendulum-v1`, one transition at a time.
-
-Gymnasium integrates in float64, our port in float32, so every transition starts from
-the *same* float32 state on both sides (`env.unwrapped.state` / `Pendulum.reset_to`) and
-is compared on its own.
-"""
+"""`pendulum` against gymnasium `Pendulum-v1`, one transition at a time, each from the same
+float32 state on both sides (see `gym_parity`)."""
 
 from __future__ import annotations
 
@@ -12,39 +8,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from gym_parity import gym_transitions, jax_transitions
 
 import envs
 from envs.pendulum import Pendulum
 
 ATOL = 1e-5
-
-
-def _gym_transitions(states: np.ndarray, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Gymnasium's (obs, reward) for each (state, action), each from `state`."""
-    ref = gym.make("Pendulum-v1").unwrapped
-    ref.reset(seed=0)
-    obs, rewards = [], []
-    for state, action in zip(states, actions, strict=True):
-        ref.state = np.array(state, dtype=np.float32)
-        o, r, term, trunc, _ = ref.step(np.array(action, dtype=np.float32))
-        assert not term and not trunc
-        obs.append(o)
-        rewards.append(r)
-    return np.array(obs), np.array(rewards)
-
-
-def _jax_transitions(
-    env: Pendulum, states: np.ndarray, actions: np.ndarray, use_jit: bool
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    def one(state, action):
-        next_state = env.step(env.reset_to(state[0], state[1]), action)
-        return next_state.obs, next_state.reward, next_state.done
-
-    fn = jax.vmap(one)
-    if use_jit:
-        fn = jax.jit(fn)
-    obs, reward, done = fn(jnp.asarray(states, jnp.float32), jnp.asarray(actions, jnp.float32))
-    return np.asarray(obs), np.asarray(reward), np.asarray(done)
 
 
 @pytest.mark.parametrize("use_jit", [True, False], ids=["jit", "nojit"])
@@ -56,12 +25,13 @@ def test_random_transitions_match_gymnasium(use_jit: bool) -> None:
     states = np.stack([rng.uniform(-3 * np.pi, 3 * np.pi, n), rng.uniform(-10, 10, n)], axis=1)
     states = states.astype(np.float32)
     actions = rng.uniform(-3.0, 3.0, (n, 1)).astype(np.float32)
-    ref_obs, ref_reward = _gym_transitions(states, actions)
-    obs, reward, done = _jax_transitions(Pendulum(), states, actions, use_jit)
+    ref_obs, ref_reward, ref_term = gym_transitions("Pendulum-v1", states, actions)
+    obs, reward, done = jax_transitions(Pendulum(), states, actions, use_jit)
 
     np.testing.assert_allclose(obs, ref_obs, atol=ATOL, rtol=0)
     np.testing.assert_allclose(reward, ref_reward, atol=ATOL, rtol=0)
     np.testing.assert_array_equal(done, 0.0)
+    assert not ref_term.any()  # Pendulum-v1 never terminates
     assert np.sum(np.abs(ref_obs[:, 2]) == np.float32(8.0)) > 50  # speed clipping exercised
 
 
@@ -80,7 +50,7 @@ def test_episodes_from_gymnasium_resets_match() -> None:
             o, r, _, _, _ = ref.step(action)
             ref_obs.append(o)
             ref_reward.append(r)
-    obs, reward, _ = _jax_transitions(Pendulum(), np.array(states), np.array(actions), use_jit=True)
+    obs, reward, _ = jax_transitions(Pendulum(), np.array(states), np.array(actions), use_jit=True)
     assert len(states) >= 1000
     np.testing.assert_allclose(obs, np.array(ref_obs), atol=ATOL, rtol=0)
     np.testing.assert_allclose(reward, np.array(ref_reward), atol=ATOL, rtol=0)
