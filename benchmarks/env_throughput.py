@@ -15,8 +15,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import platform
 import sys
 import time
 from typing import Any
@@ -27,6 +25,7 @@ import numpy as np
 
 import envs
 from envs.brax_envs import BACKENDS, DEFAULT_BACKENDS
+from std3_jax.machine import machine_info
 
 BRAX_NAMES = (*envs.registry.BRAX_NAMES, "inverted_pendulum_swingup")
 JAX_NAMES = ("mountain_car_continuous", "pendulum")  # pure-JAX, no physics backend
@@ -235,26 +234,9 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     return report
 
 
-def _cpu_model() -> str:
-    try:
-        with open("/proc/cpuinfo") as f:
-            for line in f:
-                if line.startswith("model name"):
-                    return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
-
-
 def _report(args: argparse.Namespace, results: list[dict[str, Any]]) -> dict[str, Any]:
     return {
-        "machine": {
-            "platform": platform.platform(),
-            "processor": _cpu_model(),
-            "cpu_count": os.cpu_count(),
-            "jax_devices": [str(d) for d in jax.devices()],
-            "jax": jax.__version__,
-        },
+        "machine": machine_info(),
         "config": {
             "steps": args.steps,
             "repeats": args.repeats,

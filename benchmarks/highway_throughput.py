@@ -23,7 +23,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import subprocess
 import sys
 import time
@@ -182,6 +181,8 @@ def main() -> None:
         os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} {flag}".strip()
     import jax
 
+    from std3_jax.machine import machine_info
+
     # highway-env first: its numbers do not depend on our jit state.
     hw = _highway_env_results(args, counts)
     ours, sharded = [], []
@@ -199,14 +200,7 @@ def main() -> None:
                 print(json.dumps({"ours_sharded": row}), file=sys.stderr)
 
     result = {
-        "machine": {
-            "cpu_count": os.cpu_count(),
-            "platform": platform.platform(),
-            "python": platform.python_version(),
-            "jax": jax.__version__,
-            "host_devices": len(cpu_devices),
-            "load_average_1min": os.getloadavg()[0],
-        },
+        "machine": {**machine_info(), "host_devices": len(cpu_devices)},
         "ours": ours,
         "ours_sharded": sharded,
         "highway_env": hw,

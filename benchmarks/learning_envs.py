@@ -20,11 +20,11 @@ import argparse
 import csv
 import json
 import os
-import platform
 import time
 
 from std3_jax import experiment, presets, train
 from std3_jax.config import parse_assignment
+from std3_jax.machine import machine_info
 
 
 def _seed_traces(out_dir: str) -> dict[str, dict[str, list[list[float]]]]:
@@ -37,11 +37,18 @@ def _seed_traces(out_dir: str) -> dict[str, dict[str, list[list[float]]]]:
     return traces
 
 
+def _resolved_backend(out_dir: str) -> str:
+    with open(os.path.join(out_dir, "config.json")) as f:
+        return json.load(f)["env"]["backend"]
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--env", default="inverted_pendulum")
     parser.add_argument("--variants", default="td3")
-    parser.add_argument("--backends", default="generalized,spring")
+    parser.add_argument(
+        "--backends", default="generalized,spring", help="comma-separated; 'default': the env's"
+    )
     parser.add_argument("--seeds", type=int, default=3)
     parser.add_argument("--total-steps", type=int, default=None)
     parser.add_argument("--threshold", type=float, default=None, help="a 'solved' eval return")
@@ -55,12 +62,13 @@ def main() -> None:
     if args.total_steps is not None:
         changes["total_steps"] = args.total_steps
     base = base.replace(**changes) if changes else base
-    configs = [base.replace(backend=b) for b in args.backends.split(",")]  # all checked first
+    backends = [None if b == "default" else b for b in args.backends.split(",")]
+    configs = [base.replace(backend=b) for b in backends]  # all checked before training
     train.use_all_cores()  # as `python -m std3_jax.train` does
     train.enable_compilation_cache()
 
     for config in configs:
-        out = os.path.join(args.out, f"{config.env}_{config.backend}")
+        out = os.path.join(args.out, f"{config.env}_{config.backend or 'default'}")
         t0 = time.time()
         result = experiment.run(
             config, args.variants, args.seeds, out, progress=False, make_plots=False
@@ -72,7 +80,7 @@ def main() -> None:
         }
         line = {
             "env": config.env,
-            "backend": config.backend,
+            "backend": _resolved_backend(out),
             "variants": args.variants.split(","),
             "seeds": args.seeds,
             "total_steps": config.total_steps,
@@ -97,7 +105,7 @@ def main() -> None:
             },
             "eval_returns": traces,
             "wall_s": round(time.time() - t0, 1),
-            "machine": f"{platform.machine()} {os.cpu_count()} cpus",
+            "machine": machine_info(),
         }
         if args.threshold is not None:
             line["threshold"] = args.threshold

@@ -15,10 +15,10 @@ import argparse
 import itertools
 import json
 import os
-import platform
 import time
 
 from std3_jax import experiment, presets
+from std3_jax.machine import machine_info
 
 
 def main() -> None:
@@ -70,7 +70,7 @@ def main() -> None:
                     "total_steps": config.total_steps,
                     "seeds": args.seeds,
                     "wall_s": round(time.time() - t0, 1),
-                    "machine": f"{platform.machine()} {os.cpu_count()} cpus",
+                    "machine": machine_info(),
                 }
             ),
             flush=True,

@@ -10,13 +10,12 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import platform
 import time
 
 import jax
 
 from std3_jax.config import TrainConfig
+from std3_jax.machine import machine_info
 from std3_jax.trainer import make_train
 from std3_jax.variants import make_hyperparams, stack
 
@@ -74,9 +73,7 @@ def main() -> None:
     print(
         json.dumps(
             {
-                "machine": f"{platform.machine()}, {os.cpu_count()} CPU cores, "
-                f"{jax.devices()[0].platform}",
-                "jax": jax.__version__,
+                "machine": machine_info(),
                 "config": {
                     "env": "pendulum",
                     "hidden": [400, 300],

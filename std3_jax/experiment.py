@@ -22,6 +22,7 @@ import numpy as np
 
 from std3_jax import checkpoint, plots, summary
 from std3_jax.config import TrainConfig, to_dict
+from std3_jax.machine import machine_info
 from std3_jax.trainer import TrainState, make_env, make_train
 from std3_jax.variants import (
     Variant,
@@ -300,6 +301,7 @@ def run(
     )
     result["wall_time_s"] = elapsed
     result["env"] = config.env
+    result["machine"] = machine_info()
     with open(os.path.join(out_dir, "summary.json"), "w") as f:
         json.dump(result, f, indent=2)
     if make_plots and last_eval is not None:
