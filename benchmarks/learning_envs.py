@@ -17,7 +17,6 @@ best eval return, how many seeds reached `--threshold`, and the paper-protocol s
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 import os
 import time
@@ -30,10 +29,9 @@ from std3_jax.machine import machine_info
 def _seed_traces(out_dir: str) -> dict[str, dict[str, list[list[float]]]]:
     """variant → seed → [[step, eval_return], ...] from the run's metrics.csv."""
     traces: dict[str, dict[str, list[list[float]]]] = {}
-    with open(os.path.join(out_dir, "metrics.csv")) as f:
-        for row in csv.DictReader(f):
-            seed_trace = traces.setdefault(row["variant"], {}).setdefault(row["seed"], [])
-            seed_trace.append([int(float(row["step"])), round(float(row["eval_return"]), 1)])
+    for row in experiment.read_metrics(os.path.join(out_dir, "metrics.csv")):
+        seed_trace = traces.setdefault(row["variant"], {}).setdefault(str(row["seed"]), [])
+        seed_trace.append([row["step"], round(row["eval_return"], 1)])
     return traces
 
 
