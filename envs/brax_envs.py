@@ -33,9 +33,12 @@ BACKENDS = PHYSICS_BACKENDS
 # run 1 m past the rail end and the pole spin at 100 rad/s under random actions), so it
 # takes the fastest of the others, mjx. Spring and positional are also the least faithful
 # to MuJoCo (`--agreement` in the benchmark); pass `backend=` to choose another.
-# inverted_pendulum is the third exception, chosen by learning, not speed: TD3, 3 seeds,
-# 30 000 steps (quick preset) reached eval returns of 38-67 on spring but 1000 (the
-# maximum) on generalized in all three seeds by 15 000 steps.
+# inverted_pendulum and inverted_double_pendulum are chosen by learning, not speed
+# (`benchmarks/learning_envs.py`, TD3, 3 seeds, 30 000 steps, quick preset): the best eval
+# returns per seed were 1000, 1000, 1000 on generalized against 76, 69, 70 on spring for the
+# pendulum, and 2950, 2024, 2176 against 1188, 1088, 884 for the double pendulum. At one env
+# per run the trainer is not env-bound: the spring runs took 196 s and 240 s of wall time,
+# the generalized ones 269 s and 252 s, though spring steps 2-5x faster alone.
 DEFAULT_BACKENDS: dict[str, str] = {
     "ant": "spring",
     "halfcheetah": "spring",
@@ -43,7 +46,7 @@ DEFAULT_BACKENDS: dict[str, str] = {
     "humanoid": "spring",
     "humanoidstandup": "spring",
     "inverted_pendulum": "generalized",
-    "inverted_double_pendulum": "spring",
+    "inverted_double_pendulum": "generalized",
     "pusher": "spring",
     "reacher": "spring",
     "swimmer": "generalized",
