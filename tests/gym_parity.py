@@ -45,3 +45,24 @@ def jax_transitions(
         fn = jax.jit(fn)
     obs, reward, done = fn(jnp.asarray(states, jnp.float32), jnp.asarray(actions, jnp.float32))
     return np.asarray(obs), np.asarray(reward), np.asarray(done)
+
+
+def gym_episodes(
+    env_id: str, episodes: int, max_action: float, rng: np.random.Generator, steps: int = 200
+) -> tuple[np.ndarray, ...]:
+    """Episodes from gymnasium's own resets under uniform random actions in ±max_action,
+    each ended at termination or after `steps`: (states, actions, obs, reward, terminated),
+    one row per transition, the state kept in float32 so the port can start from it."""
+    ref = gym.make(env_id).unwrapped
+    rows: list[tuple[np.ndarray, ...]] = []
+    for episode in range(episodes):
+        ref.reset(seed=episode)
+        ref.state = np.asarray(ref.state, dtype=np.float32)
+        for _ in range(steps):
+            action = rng.uniform(-max_action, max_action, (1,)).astype(np.float32)
+            state = np.array(ref.state, dtype=np.float32)
+            o, r, term, _, _ = ref.step(action)
+            rows.append((state, action, o, r, term))
+            if term:
+                break
+    return tuple(np.array(column) for column in zip(*rows))

@@ -3,12 +3,11 @@ float32 state on both sides (see `gym_parity`)."""
 
 from __future__ import annotations
 
-import gymnasium as gym
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from gym_parity import gym_transitions, jax_transitions
+from gym_parity import gym_episodes, gym_transitions, jax_transitions
 
 import envs
 from envs.pendulum import Pendulum
@@ -37,23 +36,14 @@ def test_random_transitions_match_gymnasium(use_jit: bool) -> None:
 
 def test_episodes_from_gymnasium_resets_match() -> None:
     """Start states drawn by gymnasium's own reset; random torques; re-synced every step."""
-    ref = gym.make("Pendulum-v1").unwrapped
-    rng = np.random.default_rng(1)
-    states, actions, ref_obs, ref_reward = [], [], [], []
-    for episode in range(6):
-        ref.reset(seed=episode)
-        ref.state = np.asarray(ref.state, dtype=np.float32)
-        for _ in range(200):
-            action = rng.uniform(-2.0, 2.0, (1,)).astype(np.float32)
-            states.append(np.array(ref.state, dtype=np.float32))
-            actions.append(action)
-            o, r, _, _, _ = ref.step(action)
-            ref_obs.append(o)
-            ref_reward.append(r)
-    obs, reward, _ = jax_transitions(Pendulum(), np.array(states), np.array(actions), use_jit=True)
+    states, actions, ref_obs, ref_reward, ref_term = gym_episodes(
+        "Pendulum-v1", 6, 2.0, np.random.default_rng(1)
+    )
+    obs, reward, _ = jax_transitions(Pendulum(), states, actions, use_jit=True)
+    assert not ref_term.any()
     assert len(states) >= 1000
-    np.testing.assert_allclose(obs, np.array(ref_obs), atol=ATOL, rtol=0)
-    np.testing.assert_allclose(reward, np.array(ref_reward), atol=ATOL, rtol=0)
+    np.testing.assert_allclose(obs, ref_obs, atol=ATOL, rtol=0)
+    np.testing.assert_allclose(reward, ref_reward, atol=ATOL, rtol=0)
 
 
 def test_reset_distribution_and_time_limit() -> None:
