@@ -21,7 +21,8 @@ from std3_jax.variants import make_hyperparams, stack
 
 
 def measure(config: TrainConfig, variant: str, num_seeds: int, repeats: int) -> dict:
-    trainer = make_train(config, with_smoothing=variant != "td3")
+    config = config.replace(use_smoothing=variant != "td3")  # TD3 compiled without R_smooth
+    trainer = make_train(config)
     hparams = stack([make_hyperparams(config, variant)] * num_seeds)
     keys = jax.random.split(jax.random.PRNGKey(0), num_seeds)
     state = jax.block_until_ready(jax.jit(jax.vmap(trainer.init))(keys, hparams))

@@ -9,9 +9,11 @@ with contextlib.redirect_stdout(io.StringIO()):
     import brax.envs  # noqa: F401
 
 from envs.registry import (  # noqa: E402
+    EnvInfo,
     EnvSpec,
     action_bounds,
     check_backend,
+    env_info,
     get_spec,
     make,
     register,
@@ -19,9 +21,11 @@ from envs.registry import (  # noqa: E402
 )
 
 __all__ = [
+    "EnvInfo",
     "EnvSpec",
     "action_bounds",
     "check_backend",
+    "env_info",
     "get_spec",
     "make",
     "register",

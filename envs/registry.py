@@ -10,7 +10,7 @@ from __future__ import annotations
 import dataclasses
 import importlib
 from collections.abc import Callable
-from typing import Any
+from typing import Any, NamedTuple
 
 from brax.envs import base as brax_base
 from brax.envs.wrappers import training as brax_training
@@ -152,3 +152,27 @@ def action_bounds(env: brax_base.Env) -> tuple[Any, Any]:
         return -ones, ones
     low, high = bounds
     return np.asarray(low, np.float32), np.asarray(high, np.float32)
+
+
+class EnvInfo(NamedTuple):
+    """Static facts about an environment: sizes, action box, time limit and backend."""
+
+    observation_size: int
+    action_size: int
+    action_low: Any  # np.ndarray [A], env units
+    action_high: Any  # np.ndarray [A]
+    episode_length: int
+    backend: str  # the physics backend in use ("jax" for the pure-JAX envs)
+
+
+def env_info(env: brax_base.Env) -> EnvInfo:
+    """The `EnvInfo` of an env built by `make`."""
+    low, high = action_bounds(env)
+    return EnvInfo(
+        observation_size=int(env.observation_size),
+        action_size=int(env.action_size),
+        action_low=low,
+        action_high=high,
+        episode_length=int(env.episode_length),
+        backend=str(env.backend),
+    )

@@ -3,12 +3,19 @@
 import envs  # noqa: F401  (first: imports brax quietly)
 from std3_jax import roughness, schedules
 from std3_jax.config import TrainConfig
+from std3_jax.errors import ConfigError, RunDirError, Std3Error
 from std3_jax.policy import load_policy
+from std3_jax.rundir import RunDir
 from std3_jax.trainer import Trainer, TrainState, make_train, make_train_fn
-from std3_jax.variants import HyperParams, make_hyperparams
+from std3_jax.variants import VARIANTS, HyperParams, make_hyperparams, stack
 
 __all__ = [
+    "VARIANTS",
+    "ConfigError",
     "HyperParams",
+    "RunDir",
+    "RunDirError",
+    "Std3Error",
     "TrainConfig",
     "TrainState",
     "Trainer",
@@ -18,4 +25,5 @@ __all__ = [
     "make_train_fn",
     "roughness",
     "schedules",
+    "stack",
 ]

@@ -1,8 +1,9 @@
 """`TrainConfig`: one frozen, typed configuration of a training run, checked before compiling.
 
-Structural fields (sizes, step counts, switches) are static: they shape the compiled
-program. Float hyperparameters become traced leaves of `HyperParams` (see `variants.py`),
-so a sweep over them — or over the STD3 variants — is a vmap, not a recompile.
+Every field is either *static* (sizes, step counts, switches: they shape the compiled
+program) or *traced* (marked with `traced(...)`): the traced fields become the leaves of
+`HyperParams` (see `variants.py`), built from the config mechanically, so a sweep over
+them, or over the STD3 variants, is a vmap, not a recompile.
 """
 
 from __future__ import annotations
@@ -12,9 +13,20 @@ import math
 from typing import Any
 
 from std3_jax import schedules
+from std3_jax.errors import ConfigError
+from std3_jax.roughness import ROUGHNESS_NORMS
 
 NOISE_TYPES = ("gaussian", "ou")
-ROUGHNESS_NORMS = ("normalized", "unscaled")
+
+REGULARIZERS = ("none", "supervised", "contrastive")
+SCHEDULES = ("fixed", "linear", "adaptive")
+# Step counters are int32 on the device: every step count must stay below this.
+MAX_STEPS = 2**31 - 1
+
+
+def traced(default: Any) -> Any:
+    """A field that becomes a traced leaf of `HyperParams` (sweepable by vmap)."""
+    return dataclasses.field(default=default, metadata={"traced": True})
 
 
 @dataclasses.dataclass(frozen=True)
@@ -24,6 +36,10 @@ class TrainConfig:
     Step counts are environment steps. `total_steps` includes the `warmup_steps` of
     uniformly random actions; training then runs in chunks of `eval_every` steps, each
     followed by an evaluation of `eval_episodes` deterministic episodes.
+
+    A variant (`variants.VARIANTS`) is a `.replace` of `regularizer`, `schedule` (and, for
+    TD3, `fix_weight`). The three `use_*` switches decide what is compiled; a non-zero
+    weight for a term whose switch is off is an error.
     """
 
     env: str = "pendulum"
@@ -46,36 +62,47 @@ class TrainConfig:
     normalize_obs: bool = True
     normalize_reward: bool = True
     roughness_norm: str = "normalized"
+    # --- what is compiled (static switches)
+    use_smoothing: bool = True  # the S/C regulariser R_smooth of eq. (6) (μ(s_{t+1}))
+    use_spatial: bool = False  # the CAPS spatial term λ_sp E[ρ(μ(s), μ(s + ε))]
+    use_reward_penalty: bool = False  # the reward-penalty baseline w_S r_S (sec. 5.3)
     # --- TD3 hyperparameters (traced)
-    gamma: float = 0.98
-    tau: float = 0.005
-    exploration_noise: float = 0.1
-    ou_theta: float = 0.15
-    target_noise: float = 0.2
-    target_noise_clip: float = 0.5
-    obs_clip: float = 10.0
-    reward_clip: float = 10.0
-    # --- STD3 smoothing (traced); which of them a variant uses is set by the variant
-    smoothing_weight: float = 0.2  # λ of the fix schedule
-    f_p1: float = 0.6  # end of phase 1 of the lin schedule
-    lin_max_weight: float = 0.4  # λ_M of the lin schedule
-    adapt_init_weight: float = 1e-4  # λ_0
-    adapt_min_weight: float = 1e-6  # λ_m
-    adapt_max_weight: float = 1.0  # λ_M
-    rho_min: float = 0.08  # ρ_m
-    rho_max: float = 0.1  # ρ_M
-    s_up: float = 2.0  # s⁺
-    s_down: float = 0.5  # s⁻
-    roughness_ema: float = 1.0  # α of the EMA of ρ̃; 1 = the paper (no averaging)
-    spatial_weight: float = 0.0  # CAPS spatial term λ_sp (off by default)
-    spatial_sigma: float = 0.05  # σ_sp, in normalised-observation units
-    reward_penalty_weight: float = 0.0  # w_S of the reward-penalty baseline (off)
+    gamma: float = traced(0.98)
+    tau: float = traced(0.005)
+    exploration_noise: float = traced(0.1)
+    ou_theta: float = traced(0.15)
+    target_noise: float = traced(0.2)
+    target_noise_clip: float = traced(0.5)
+    obs_clip: float = traced(10.0)
+    reward_clip: float = traced(10.0)
+    # --- STD3 smoothing (traced); a variant sets regularizer and schedule
+    regularizer: str = traced("none")  # R_smooth: none (TD3), supervised, contrastive
+    schedule: str = traced("fixed")  # λ_s(f): fixed, linear, adaptive
+    fix_weight: float = traced(0.2)  # λ of the fix schedule
+    f_p1: float = traced(0.6)  # end of phase 1 of the lin schedule
+    lin_max_weight: float = traced(0.4)  # λ_M of the lin schedule
+    adapt_init_weight: float = traced(1e-4)  # λ_0
+    adapt_min_weight: float = traced(1e-6)  # λ_m
+    adapt_max_weight: float = traced(1.0)  # λ_M
+    rho_min: float = traced(0.08)  # ρ_m
+    rho_max: float = traced(0.1)  # ρ_M
+    s_up: float = traced(2.0)  # s⁺
+    s_down: float = traced(0.5)  # s⁻
+    roughness_ema: float = traced(1.0)  # α of the EMA of ρ̃; 1 = the paper (no averaging)
+    spatial_weight: float = traced(0.0)  # CAPS spatial term λ_sp (needs use_spatial)
+    spatial_sigma: float = traced(0.05)  # σ_sp, in normalised-observation units
+    reward_penalty_weight: float = traced(0.0)  # w_S (needs use_reward_penalty)
 
     def __post_init__(self) -> None:
         validate(self)
 
     def replace(self, **changes: Any) -> TrainConfig:
         """A copy with `changes` applied (and validated)."""
+        unknown = sorted(set(changes) - set(field_names()))
+        if unknown:
+            raise ConfigError(
+                f"unknown config field {unknown[0]!r}; valid fields are: {', '.join(field_names())}"
+            )
         return dataclasses.replace(self, **changes)
 
     @property
@@ -83,65 +110,144 @@ class TrainConfig:
         """Number of (train chunk, evaluation) rounds after the warm-up."""
         return (self.total_steps - self.warmup_steps) // self.eval_every
 
+    def static_fields(self) -> dict[str, Any]:
+        """The static fields: runs that share them share one compiled program."""
+        return {
+            f.name: getattr(self, f.name) for f in dataclasses.fields(self) if not _is_traced(f)
+        }
 
-def _positive_int(name: str, value: Any) -> None:
-    if isinstance(value, bool) or not isinstance(value, int) or value <= 0:
-        raise ValueError(f"{name} must be a positive integer, got {value!r}")
+
+def _is_traced(f: dataclasses.Field) -> bool:
+    return bool(f.metadata.get("traced"))
 
 
-def _in_range(name: str, value: float, lo: float, hi: float, why: str = "") -> None:
-    if not (math.isfinite(value) and lo <= value <= hi):
-        raise ValueError(f"{name} must be in [{lo}, {hi}]{why}, got {value!r}")
+def traced_field_names() -> tuple[str, ...]:
+    """Names of the traced fields, in declaration order (= the fields of `HyperParams`)."""
+    return tuple(f.name for f in dataclasses.fields(TrainConfig) if _is_traced(f))
+
+
+def field_names() -> tuple[str, ...]:
+    """Names of all `TrainConfig` fields (for `--set key=value`)."""
+    return tuple(f.name for f in dataclasses.fields(TrainConfig))
+
+
+INT_FIELDS = (
+    "total_steps",
+    "warmup_steps",
+    "eval_every",
+    "eval_episodes",
+    "episode_length",
+    "batch_size",
+    "buffer_size",
+    "policy_delay",
+)
+BOOL_FIELDS = ("normalize_obs", "normalize_reward", "use_smoothing", "use_spatial")
+BOOL_FIELDS += ("use_reward_penalty",)
+TUPLE_FIELDS = ("actor_hidden", "critic_hidden")
+CHOICES = {
+    "noise_type": NOISE_TYPES,
+    "roughness_norm": ROUGHNESS_NORMS,
+    "regularizer": REGULARIZERS,
+    "schedule": SCHEDULES,
+}
+# Largest network width accepted; wider layers are almost surely a typo.
+MAX_WIDTH = 65_536
+
+
+def _int_field(name: str, value: Any, lo: int, hi: int = MAX_STEPS) -> None:
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise ConfigError(f"{name} must be an integer, got {value!r}")
+    if not lo <= value <= hi:
+        raise ConfigError(f"{name} must be in [{lo}, {hi}], got {value}")
+
+
+def _finite(name: str, value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise ConfigError(f"{name} must be a number, got {value!r}")
+    if not math.isfinite(value):
+        raise ConfigError(f"{name} must be finite, got {value!r}")
+    return float(value)
+
+
+def _in_range(name: str, value: Any, lo: float, hi: float, why: str = "") -> None:
+    value = _finite(name, value)
+    if not lo <= value <= hi:
+        raise ConfigError(f"{name} must be in [{lo}, {hi}]{why}, got {value!r}")
+
+
+def _non_negative(name: str, value: Any) -> None:
+    if _finite(name, value) < 0:
+        raise ConfigError(f"{name} must be >= 0, got {value!r}")
+
+
+def _positive(name: str, value: Any) -> None:
+    if not _finite(name, value) > 0:
+        raise ConfigError(f"{name} must be > 0, got {value!r}")
 
 
 def validate(config: TrainConfig) -> None:
-    """Raise ValueError naming the first field that is out of range and what is allowed."""
+    """Raise ConfigError naming the first field that is out of range and what is allowed."""
     from envs import check_backend, registered_names
 
     if config.env not in registered_names():
-        raise ValueError(
+        raise ConfigError(
             f"unknown env {config.env!r}; valid names are: {', '.join(registered_names())}"
         )
-    check_backend(config.env, config.backend)
+    try:
+        check_backend(config.env, config.backend)
+    except ValueError as err:
+        raise ConfigError(str(err)) from None
     for name in ("total_steps", "eval_every", "eval_episodes", "batch_size", "buffer_size"):
-        _positive_int(name, getattr(config, name))
-    _positive_int("policy_delay", config.policy_delay)
+        _int_field(name, getattr(config, name), 1)
+    _int_field("policy_delay", config.policy_delay, 1, 1000)
+    _int_field("eval_episodes", config.eval_episodes, 1, 10_000)
     if config.episode_length is not None:
-        _positive_int("episode_length", config.episode_length)
-    if isinstance(config.warmup_steps, bool) or not isinstance(config.warmup_steps, int):
-        raise ValueError(f"warmup_steps must be an integer, got {config.warmup_steps!r}")
-    if not 1 <= config.warmup_steps < config.total_steps:
-        raise ValueError(
+        _int_field("episode_length", config.episode_length, 1, 10_000_000)
+    _int_field("warmup_steps", config.warmup_steps, 1)
+    if not config.warmup_steps < config.total_steps:
+        raise ConfigError(
             f"warmup_steps must be in [1, total_steps) = [1, {config.total_steps}), "
             f"got {config.warmup_steps}"
         )
     train_steps = config.total_steps - config.warmup_steps
     if train_steps % config.eval_every:
-        raise ValueError(
+        raise ConfigError(
             f"total_steps - warmup_steps = {train_steps} must be a multiple of "
             f"eval_every = {config.eval_every} (training runs in chunks of eval_every steps)"
         )
     if config.eval_every % config.policy_delay:
-        raise ValueError(
+        raise ConfigError(
             f"eval_every = {config.eval_every} must be a multiple of "
             f"policy_delay = {config.policy_delay}"
         )
-    for name in ("actor_hidden", "critic_hidden"):
-        sizes = getattr(config, name)
-        if not sizes or not all(isinstance(w, int) and w > 0 for w in sizes):
-            raise ValueError(f"{name} must be a non-empty tuple of positive ints, got {sizes!r}")
-    if config.noise_type not in NOISE_TYPES:
-        raise ValueError(f"noise_type must be one of {NOISE_TYPES}, got {config.noise_type!r}")
-    if config.roughness_norm not in ROUGHNESS_NORMS:
-        raise ValueError(
-            f"roughness_norm must be one of {ROUGHNESS_NORMS}, got {config.roughness_norm!r}"
+    if config.buffer_size < config.batch_size:
+        raise ConfigError(
+            f"buffer_size = {config.buffer_size} must be >= batch_size = {config.batch_size}"
         )
+    for name in TUPLE_FIELDS:
+        sizes = getattr(config, name)
+        if (
+            not isinstance(sizes, tuple)
+            or not sizes
+            or not all(
+                isinstance(w, int) and not isinstance(w, bool) and 0 < w <= MAX_WIDTH for w in sizes
+            )
+        ):
+            raise ConfigError(
+                f"{name} must be a non-empty tuple of integers in [1, {MAX_WIDTH}], got {sizes!r}"
+            )
+    for name in BOOL_FIELDS:
+        if not isinstance(getattr(config, name), bool):
+            raise ConfigError(f"{name} must be true or false, got {getattr(config, name)!r}")
+    for name, choices in CHOICES.items():
+        if getattr(config, name) not in choices:
+            raise ConfigError(
+                f"{name} must be one of {', '.join(choices)}, got {getattr(config, name)!r}"
+            )
     _in_range("gamma", config.gamma, 0.0, 1.0, " (a discount factor)")
     _in_range("tau", config.tau, 0.0, 1.0, " (Polyak coefficient)")
-    for name in ("actor_lr", "critic_lr"):
-        value = getattr(config, name)
-        if not (math.isfinite(value) and value > 0):
-            raise ValueError(f"{name} must be > 0, got {value!r}")
+    for name in ("actor_lr", "critic_lr", "obs_clip", "reward_clip"):
+        _positive(name, getattr(config, name))
     for name in (
         "exploration_noise",
         "target_noise",
@@ -150,67 +256,138 @@ def validate(config: TrainConfig) -> None:
         "spatial_sigma",
         "reward_penalty_weight",
     ):
-        value = getattr(config, name)
-        if not (math.isfinite(value) and value >= 0):
-            raise ValueError(f"{name} must be >= 0, got {value!r}")
+        _non_negative(name, getattr(config, name))
     _in_range("ou_theta", config.ou_theta, 0.0, 1.0, " (OU damping per step)")
-    for name in ("obs_clip", "reward_clip"):
-        if not getattr(config, name) > 0:
-            raise ValueError(f"{name} must be > 0, got {getattr(config, name)!r}")
-    schedules.validate_fixed(config.smoothing_weight)
-    schedules.validate_linear(config.f_p1, config.lin_max_weight)
-    schedules.validate_adaptive(
-        config.adapt_min_weight,
-        config.adapt_max_weight,
-        config.rho_min,
-        config.rho_max,
-        config.s_up,
-        config.s_down,
-        lam_init=config.adapt_init_weight,
-        ema=config.roughness_ema,
-    )
+    try:
+        schedules.validate_fixed(config.fix_weight, name="fix_weight")
+        schedules.validate_linear(
+            config.f_p1, config.lin_max_weight, names=("f_p1", "lin_max_weight")
+        )
+        schedules.validate_adaptive(
+            config.adapt_min_weight,
+            config.adapt_max_weight,
+            config.rho_min,
+            config.rho_max,
+            config.s_up,
+            config.s_down,
+            lam_init=config.adapt_init_weight,
+            ema=config.roughness_ema,
+            names=ADAPTIVE_NAMES,
+        )
+    except ValueError as err:
+        raise ConfigError(str(err)) from None
+    _check_switches(config)
 
 
-def field_names() -> tuple[str, ...]:
-    """Names of all `TrainConfig` fields (for `--set key=value`)."""
-    return tuple(f.name for f in dataclasses.fields(TrainConfig))
+ADAPTIVE_NAMES = {
+    "lam_min": "adapt_min_weight",
+    "lam_max": "adapt_max_weight",
+    "rho_min": "rho_min",
+    "rho_max": "rho_max",
+    "s_up": "s_up",
+    "s_down": "s_down",
+    "lam_init": "adapt_init_weight",
+    "ema": "roughness_ema",
+}
+
+
+def _check_switches(config: TrainConfig) -> None:
+    """A traced weight whose term is not compiled would silently do nothing: refuse it."""
+    if config.regularizer != "none" and not config.use_smoothing:
+        raise ConfigError(
+            f"regularizer={config.regularizer!r} needs use_smoothing=true "
+            "(with use_smoothing=false only td3 is compiled)"
+        )
+    if config.spatial_weight != 0 and not config.use_spatial:
+        raise ConfigError(
+            f"spatial_weight={config.spatial_weight} needs use_spatial=true "
+            "(the CAPS spatial term is compiled only then)"
+        )
+    if config.reward_penalty_weight != 0 and not config.use_reward_penalty:
+        raise ConfigError(
+            f"reward_penalty_weight={config.reward_penalty_weight} needs "
+            "use_reward_penalty=true (the reward penalty is compiled only then)"
+        )
+
+
+def _expected_type(name: str) -> str:
+    if name in INT_FIELDS:
+        return "an integer" + (" or none" if name == "episode_length" else "")
+    if name in BOOL_FIELDS:
+        return "true or false"
+    if name in TUPLE_FIELDS:
+        return "comma-separated positive integers such as 400,300"
+    if name in CHOICES:
+        return "one of " + ", ".join(CHOICES[name])
+    if name == "backend":
+        return "a backend name or none"
+    if name == "env":
+        return "an env name"
+    return "a number"
+
+
+def parse_int(raw: str) -> int:
+    """An integer from "30000" or "3e4"; a fraction, inf or nan raises ValueError."""
+    text = raw.strip()
+    try:
+        return int(text)
+    except ValueError:
+        pass
+    value = float(text)  # "3e4" is 30000; "2.5" is refused below
+    if not math.isfinite(value) or value != int(value):
+        raise ValueError(raw)
+    return int(value)
+
+
+def _parse_value(name: str, raw: str) -> Any:
+    text = raw.strip()
+    if name in INT_FIELDS:
+        if name == "episode_length" and text.lower() == "none":
+            return None
+        return parse_int(text)
+    if name in BOOL_FIELDS:
+        if text.lower() not in ("true", "false", "1", "0", "yes", "no"):
+            raise ValueError(raw)
+        return text.lower() in ("true", "1", "yes")
+    if name in TUPLE_FIELDS:
+        parts = [p for p in text.replace("x", ",").split(",") if p.strip()]
+        if not parts:
+            raise ValueError(raw)
+        return tuple(parse_int(p) for p in parts)
+    if name == "backend":
+        return None if text.lower() in ("none", "") else text
+    if name in CHOICES or name == "env":
+        return text
+    value = float(text)
+    return value
+
+
+def parse_assignment(assignment: str) -> tuple[str, Any]:
+    """`key=value` → (field name, value of the field's type); errors name the field."""
+    if "=" not in assignment:
+        raise ConfigError(f"--set expects key=value, got {assignment!r}")
+    key, raw = assignment.split("=", 1)
+    key = key.strip().replace("-", "_")
+    if key in RENAMED:
+        raise ConfigError(f"config field {key!r} is now called {RENAMED[key]!r}")
+    if key not in field_names():
+        raise ConfigError(
+            f"unknown config field {key!r}; valid fields are: {', '.join(field_names())}"
+        )
+    try:
+        return key, _parse_value(key, raw)
+    except (ValueError, OverflowError):
+        raise ConfigError(f"{key} expects {_expected_type(key)}, got {raw!r}") from None
 
 
 def parse_override(config: TrainConfig, assignment: str) -> TrainConfig:
     """Apply one `key=value` string, converting `value` to the field's type."""
-    key, value = parse_assignment(config, assignment)
+    key, value = parse_assignment(assignment)
     return config.replace(**{key: value})
 
 
-def parse_assignment(config: TrainConfig, assignment: str) -> tuple[str, Any]:
-    """`key=value` → (field name, value converted to the field's type)."""
-    if "=" not in assignment:
-        raise ValueError(f"--set expects key=value, got {assignment!r}")
-    key, raw = assignment.split("=", 1)
-    key = key.strip().replace("-", "_")
-    if key not in field_names():
-        raise ValueError(
-            f"unknown config field {key!r}; valid fields are: {', '.join(field_names())}"
-        )
-    current = getattr(config, key)
-    value: Any
-    if isinstance(current, bool):
-        if raw.lower() not in ("true", "false", "1", "0"):
-            raise ValueError(f"{key} expects true/false, got {raw!r}")
-        value = raw.lower() in ("true", "1")
-    elif isinstance(current, tuple):
-        value = tuple(int(v) for v in raw.replace("x", ",").split(",") if v)
-    elif key == "episode_length":
-        value = None if raw.lower() == "none" else int(raw)
-    elif key == "backend":
-        value = None if raw.lower() == "none" else raw
-    elif isinstance(current, int):
-        value = int(float(raw)) if "e" in raw.lower() else int(raw)
-    elif isinstance(current, float):
-        value = float(raw)
-    else:
-        value = raw
-    return key, value
+# Fields renamed since schema version 0 of config.json.
+RENAMED = {"smoothing_weight": "fix_weight"}
 
 
 def to_dict(config: TrainConfig) -> dict[str, Any]:
@@ -218,3 +395,17 @@ def to_dict(config: TrainConfig) -> dict[str, Any]:
     return {
         k: (list(v) if isinstance(v, tuple) else v) for k, v in dataclasses.asdict(config).items()
     }
+
+
+def from_dict(values: dict[str, Any]) -> TrainConfig:
+    """The `TrainConfig` of a `to_dict` dict (lists become tuples); errors name the field."""
+    if not isinstance(values, dict):
+        raise ConfigError(f"a config must be a JSON object, got {type(values).__name__}")
+    unknown = sorted(set(values) - set(field_names()))
+    if unknown:
+        raise ConfigError(f"unknown config field {unknown[0]!r}")
+    converted = {k: tuple(v) if isinstance(v, list) else v for k, v in values.items()}
+    try:
+        return TrainConfig(**converted)
+    except TypeError as err:  # e.g. a tuple compared with an int
+        raise ConfigError(f"invalid config: {err}") from None

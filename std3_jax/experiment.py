@@ -1,321 +1,583 @@
-"""Host loop: trains every (variant, seed) run in one vmapped program, chunk by chunk.
+"""Host side of training: every (variant, seed) run in one vmapped program, round by round.
 
-Between jitted chunks it only logs, shows progress, writes metrics and checkpoints.
-On Ctrl-C or SIGTERM the last finished chunk is checkpointed and `--resume` continues.
+`prepare` checks everything (config, devices, memory, the run directory) and changes
+nothing; `run` then writes the directory and calls `train_loop`, which only calls the
+jitted `train_round` and hands each round's report to its hooks (brax's `progress_fn`
+idea): the CSV writer, the checkpointer and the progress bar are such hooks, and so can be
+TensorBoard or a notebook plot. A signal only sets a flag the loop reads between rounds.
 """
 
 from __future__ import annotations
 
-import csv
 import dataclasses
-import json
-import logging
 import os
 import signal
+import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
 from typing import Any
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 
-from std3_jax import checkpoint, plots, summary
-from std3_jax.config import TrainConfig, to_dict
+from std3_jax import plots, runtime, summary
+from std3_jax.config import TrainConfig
+from std3_jax.errors import NonFiniteLossError, ResourceError, RunDirError
 from std3_jax.machine import machine_info
-from std3_jax.trainer import TrainState, make_env, make_train
-from std3_jax.variants import (
-    Variant,
-    make_hyperparams,
-    needs_next_action,
-    parse_variants,
-    stack,
-)
+from std3_jax.rundir import METRIC_COLUMNS, RunDir, RunSpec, read_metrics
+from std3_jax.trainer import RoundMetrics, TrainSetup, TrainState, init, make_setup, train_round
+from std3_jax.variants import Variant, make_hyperparams, parse_variants
 
-# orbax logs every save at INFO/WARNING through absl; the progress bar says enough.
-logging.getLogger("absl").setLevel(logging.ERROR)
+__all__ = [
+    "METRIC_COLUMNS",
+    "Prepared",
+    "RoundReport",
+    "StopFlag",
+    "make_spec",
+    "prepare",
+    "read_metrics",
+    "run",
+    "train_loop",
+]
 
-METRIC_COLUMNS = (
-    "step",
-    "variant",
-    "seed",
-    "eval_return",
-    "eval_reward_per_step",
-    "eval_roughness",
-    "eval_smoothness",
-    "smoothing_weight",
-    "eval_fft_smoothness",
-    "critic_loss",
-    "actor_loss",
-)
+MAX_RUNS = 65_536
 
 
-class NonFiniteLossError(RuntimeError):
-    """A loss became NaN or inf; the message names the step, variant and seed."""
+# ----- the run spec and its inputs ----------------------------------------------------------
+def make_spec(
+    config: TrainConfig,
+    variants: str | Sequence[str],
+    seeds: int,
+    setup: TrainSetup | None = None,
+    first_seed: int = 0,
+) -> RunSpec:
+    """Check the variants and seed count against `config` and record the env's facts."""
+    if isinstance(seeds, bool) or not isinstance(seeds, int) or not 1 <= seeds <= MAX_RUNS:
+        raise_config(f"seeds must be an integer in [1, {MAX_RUNS}], got {seeds!r}")
+    parsed: tuple[Variant, ...] = parse_variants(variants)
+    if len(parsed) * seeds > MAX_RUNS:
+        raise_config(f"{len(parsed)} variants × {seeds} seeds is more than {MAX_RUNS} runs")
+    for variant in parsed:
+        variant.apply(config)  # a variant the static switches cannot train is an error now
+    setup = setup or make_setup(config)
+    info = setup.info
+    env = {
+        "name": config.env,
+        "backend": info.backend,
+        "observation_size": info.observation_size,
+        "action_low": np.asarray(info.action_low).tolist(),
+        "action_high": np.asarray(info.action_high).tolist(),
+        "episode_length": info.episode_length,
+    }
+    return RunSpec(config, parsed, tuple(range(first_seed, first_seed + seeds)), env)
 
 
-@dataclasses.dataclass(frozen=True)
-class RunSet:
-    """The (variant, seed) runs trained together, in their order on the run axis."""
+def raise_config(message: str) -> None:
+    from std3_jax.errors import ConfigError
 
-    variants: tuple[Variant, ...]
-    seeds: tuple[int, ...]
-
-    @property
-    def runs(self) -> list[tuple[str, int]]:
-        return [(v.name, s) for v in self.variants for s in self.seeds]
+    raise ConfigError(message)
 
 
-def make_run_set(variants: str | Sequence[str], num_seeds: int, first_seed: int = 0) -> RunSet:
-    """Validate the variant names and the seed count (before anything compiles)."""
-    if isinstance(num_seeds, bool) or not isinstance(num_seeds, int) or num_seeds < 1:
-        raise ValueError(f"seeds must be a positive integer, got {num_seeds!r}")
-    return RunSet(parse_variants(variants), tuple(range(first_seed, first_seed + num_seeds)))
+def memory_estimate_bytes(config: TrainConfig, setup: TrainSetup, num_runs: int) -> int:
+    """Device memory of the training state: buffer, 4 copies of the parameters (params,
+    targets and Adam's two moments), for every run on the padded run axis, twice (a
+    round's input and output)."""
+    info = setup.info
+    per_transition = 2 * info.observation_size + info.action_size + 3
+    buffer_bytes = config.buffer_size * per_transition * 4
+
+    def mlp_params(sizes: Sequence[int]) -> int:
+        return sum((a + 1) * b for a, b in zip(sizes[:-1], sizes[1:]))
+
+    actor = mlp_params([info.observation_size, *config.actor_hidden, info.action_size])
+    critic = 2 * mlp_params([info.observation_size + info.action_size, *config.critic_hidden, 1])
+    params_bytes = 4 * (actor + critic) * 4
+    return 2 * num_runs * (buffer_bytes + params_bytes)
 
 
-MIN_RUNS_PER_DEVICE = 2
+def check_memory(config: TrainConfig, setup: TrainSetup, num_runs: int) -> None:
+    """A ResourceError, naming the fields that size it, when the state cannot fit."""
+    need = memory_estimate_bytes(config, setup, num_runs)
+    have = runtime.available_memory_bytes()
+    if have is not None and need > have:
+        raise ResourceError(
+            f"{num_runs} runs need about {need / 2**30:.1f} GiB for their buffers and networks "
+            f"(buffer_size={config.buffer_size}, actor_hidden={config.actor_hidden}, "
+            f"critic_hidden={config.critic_hidden}); this machine has {have / 2**30:.1f} GiB "
+            "available"
+        )
 
 
-def padded_run_count(num_runs: int, num_devices: int) -> int:
-    """Runs on the run axis: a multiple of the device count, ≥ 2 runs per device."""
-    per_device = max(MIN_RUNS_PER_DEVICE, -(-num_runs // num_devices))
-    return per_device * num_devices
+def pad_runs(tree: Any, num_padded: int) -> Any:
+    """Repeat the last run along the leading axis up to `num_padded` runs."""
+
+    def pad(x: np.ndarray) -> np.ndarray:
+        extra = num_padded - x.shape[0]
+        return x if extra == 0 else np.concatenate([x, np.repeat(x[-1:], extra, axis=0)])
+
+    return jax.tree.map(pad, tree)
 
 
-def initial_inputs(
-    config: TrainConfig, run_set: RunSet, devices: Sequence[jax.Device] | None = None
-) -> tuple[jax.Array, Any]:
-    """Stacked PRNG keys and hyperparameters of the runs, sharded over `devices`.
+def unpad_runs(tree: Any, num_runs: int) -> Any:
+    """The first `num_runs` runs of every leaf."""
+    return jax.tree.map(lambda x: x[:num_runs], tree)
+
+
+def initial_inputs(spec: RunSpec) -> tuple[np.ndarray, Any]:
+    """Unpadded PRNG keys and stacked hyperparameters of the runs, as host arrays.
 
     Seed s uses `PRNGKey(s)` in every variant, so variants start from the same networks
-    and warm-up data. The run axis is split over the devices (on a CPU, one device per
-    core: see `std3_jax.train.use_all_cores`) and padded, by repeating the last run, to
-    `padded_run_count`: XLA compiles a size-1 batch axis away, and the unbatched program
-    may round differently from the batched one on CPU. With at least two runs per device,
-    a run alone is bit for bit the same as that run inside any larger run set (on the same
-    devices). Padded runs are dropped from every output.
+    and warm-up data.
     """
-    devices = list(devices if devices is not None else jax.devices())
-    runs = list(run_set.runs)
-    runs += [runs[-1]] * (padded_run_count(len(runs), len(devices)) - len(runs))
-    keys = jnp.stack([jax.random.PRNGKey(seed) for _, seed in runs])
-    hparams = stack([make_hyperparams(config, name) for name, _ in runs])
-    if len(devices) > 1:
-        mesh = jax.sharding.Mesh(np.array(devices), ("runs",))
-        sharding = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("runs"))
-        keys, hparams = jax.device_put((keys, hparams), sharding)
+    keys = np.stack([np.asarray(jax.random.PRNGKey(seed)) for _, seed in spec.runs])
+    per_variant = {v.name: make_hyperparams(spec.config, v) for v in spec.variants}
+    hparams = jax.tree.map(
+        lambda *xs: np.stack([np.asarray(x) for x in xs]),
+        *[per_variant[name] for name, _ in spec.runs],
+    )
     return keys, hparams
 
 
-def _append_rows(path: str, rows: list[dict[str, Any]]) -> None:
-    new = not os.path.exists(path)
-    with open(path, "a", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=METRIC_COLUMNS)
-        if new:
-            writer.writeheader()
-        writer.writerows(rows)
+# ----- stopping on a signal -------------------------------------------------------------------
+class StopFlag:
+    """Set by SIGINT/SIGTERM; the loop reads it between rounds. A second signal exits at
+    once (the last complete checkpoint stays readable: orbax writes each one to a
+    temporary directory and renames it when complete)."""
+
+    def __init__(self) -> None:
+        self.requested = False
+        self.signal_name = ""
+
+    def request(self, signum: int, frame: Any) -> None:  # noqa: ARG002
+        if self.requested:
+            print("\nsecond interrupt: exiting now", file=sys.stderr, flush=True)
+            os._exit(130)
+        self.requested = True
+        self.signal_name = signal.Signals(signum).name
+        print(
+            f"\n{self.signal_name}: stopping after the current step "
+            "(interrupt again to exit at once)",
+            file=sys.stderr,
+            flush=True,
+        )
+
+    @contextmanager
+    def installed(self) -> Iterator[StopFlag]:
+        """Handle SIGINT and SIGTERM with this flag inside the block (main thread only)."""
+        signals = (signal.SIGINT, signal.SIGTERM)
+        previous = {s: signal.signal(s, self.request) for s in signals}
+        try:
+            yield self
+        finally:
+            for s, handler in previous.items():
+                signal.signal(s, handler)
 
 
-def read_metrics(path: str) -> list[dict[str, Any]]:
-    """Rows of a metrics.csv, numbers converted."""
-    with open(path) as f:
-        rows = list(csv.DictReader(f))
-    for r in rows:
-        for k in METRIC_COLUMNS:
-            if k not in ("variant",):
-                r[k] = float(r[k]) if k not in ("step", "seed") else int(float(r[k]))
-    return rows
+class Interrupted(Exception):
+    """Training stopped on a signal; the message says what was saved."""
 
 
-class _StopRequested(Exception):
-    pass
+# ----- the loop and its hooks ---------------------------------------------------------------
+@dataclasses.dataclass(frozen=True)
+class RoundReport:
+    """What the loop hands each hook after a round."""
+
+    chunk: int  # rounds done so far (1-based)
+    step: int  # env steps per run at the end of the round
+    metrics: RoundMetrics  # host arrays, padding runs removed
+    rows: list[dict[str, Any]]  # one metrics.csv row per run
+    state: TrainState  # on device, padded run axis; hooks must not keep it
+
+
+Hook = Callable[[RoundReport], None]
+
+
+def metrics_rows(spec: RunSpec, step: int, metrics: RoundMetrics) -> list[dict[str, Any]]:
+    """One metrics.csv row per run of the spec."""
+    ev, tr = metrics.eval, metrics.train
+    return [
+        {
+            "step": step,
+            "variant": variant,
+            "seed": seed,
+            "eval_return": float(ev.episode_return[i]),
+            "eval_reward_per_step": float(ev.reward_per_step[i]),
+            "eval_roughness": float(ev.roughness[i]),
+            "eval_smoothness": float(ev.smoothness[i]),
+            "smoothing_weight": float(ev.smoothing_weight[i]),
+            "eval_fft_smoothness": float(ev.fft_smoothness[i]),
+            "critic_loss": float(tr.critic_loss[i]),
+            "actor_loss": float(tr.actor_loss[i]),
+        }
+        for i, (variant, seed) in enumerate(spec.runs)
+    ]
+
+
+def check_finite_hook(spec: RunSpec) -> Hook:
+    """Stop with the step, variant and seed when a loss became NaN or inf."""
+
+    def hook(report: RoundReport) -> None:
+        bad = np.flatnonzero(np.asarray(report.metrics.train.nonfinite))
+        if bad.size:
+            who = ", ".join(f"{spec.runs[i][0]} seed {spec.runs[i][1]}" for i in bad)
+            raise NonFiniteLossError(
+                f"non-finite loss in the chunk ending at env step {report.step}: {who}"
+            )
+
+    return hook
+
+
+def csv_hook(run_dir: RunDir) -> Hook:
+    def hook(report: RoundReport) -> None:
+        run_dir.append_metrics(report.rows)
+
+    return hook
+
+
+def checkpoint_hook(store: Any, spec: RunSpec, saved: list[int]) -> Hook:
+    """Checkpoint every round (unpadded host arrays); `saved` records the chunks saved."""
+    num_runs = len(spec.runs)
+    fingerprint = spec.fingerprint()
+
+    def hook(report: RoundReport) -> None:
+        store.save(report.chunk, unpad_runs(report.state, num_runs), fingerprint)
+        saved.append(report.chunk)
+
+    return hook
+
+
+def progress_hook(spec: RunSpec, first_chunk: int) -> tuple[Hook, Callable[[], None]]:
+    """A tqdm bar over the rounds with each variant's mean return; (hook, close)."""
+    from tqdm.auto import tqdm
+
+    bar = tqdm(
+        total=spec.config.num_chunks,
+        initial=first_chunk,
+        desc=f"{spec.config.env} × {len(spec.runs)} runs",
+        unit="chunk",
+    )
+
+    def hook(report: RoundReport) -> None:
+        means = {
+            v: np.mean([r["eval_return"] for r in report.rows if r["variant"] == v])
+            for v in spec.variant_names
+        }
+        bar.set_postfix({k: f"{x:.0f}" for k, x in means.items()})
+        bar.update(1)
+
+    return hook, bar.close
+
+
+def train_loop(
+    round_fn: Callable[[TrainState], tuple[TrainState, RoundMetrics]],
+    state: TrainState,
+    spec: RunSpec,
+    first_chunk: int,
+    last_chunk: int,
+    hooks: Sequence[Hook],
+    stop: StopFlag | None = None,
+) -> tuple[TrainState, int]:
+    """Run rounds `first_chunk + 1 … last_chunk`, calling every hook after each.
+
+    Returns (state, chunks done). Stops early, with the chunks done so far, when `stop`
+    is set; the caller says what that means.
+    """
+    config = spec.config
+    num_runs = len(spec.runs)
+    chunk = first_chunk
+    while chunk < last_chunk and not (stop and stop.requested):
+        state, metrics = round_fn(state)
+        chunk += 1
+        metrics = unpad_runs(jax.device_get(metrics), num_runs)
+        step = config.warmup_steps + chunk * config.eval_every
+        report = RoundReport(chunk, step, metrics, metrics_rows(spec, step, metrics), state)
+        for hook in hooks:
+            hook(report)
+    return state, chunk
+
+
+# ----- a whole run --------------------------------------------------------------------------
+@dataclasses.dataclass
+class Prepared:
+    """A checked run, ready to write and train: nothing on disk has changed yet."""
+
+    run_dir: RunDir
+    spec: RunSpec
+    setup: TrainSetup
+    devices: list[jax.Device]
+    resume: bool
+    overwrite: bool
+
+    @property
+    def num_padded(self) -> int:
+        return runtime.padded_run_count(len(self.spec.runs), len(self.devices))
+
+
+def prepare(
+    config: TrainConfig,
+    variants: str | Sequence[str],
+    seeds: int,
+    out_dir: str,
+    *,
+    overwrite: bool = False,
+) -> Prepared:
+    """Every check of a new run, in order; raises a `Std3Error` and writes nothing."""
+    run_dir = RunDir(out_dir)
+    run_dir.check_new(overwrite)
+    devices = runtime.start_devices()
+    setup = make_setup(config)
+    spec = make_spec(config, variants, seeds, setup)
+    check_memory(config, setup, runtime.padded_run_count(len(spec.runs), len(devices)))
+    return Prepared(run_dir, spec, setup, devices, resume=False, overwrite=overwrite)
+
+
+def prepare_resume(out_dir: str, total_steps: int | None = None) -> Prepared:
+    """Every check of a resume of `out_dir` (optionally extended to `total_steps`)."""
+    run_dir = RunDir(out_dir)
+    run_dir.check_resumable()
+    spec = run_dir.read_spec()
+    if total_steps is not None and total_steps != spec.config.total_steps:
+        if total_steps < spec.config.total_steps:
+            raise_config(
+                f"--total-steps {total_steps} is less than the run's total_steps "
+                f"{spec.config.total_steps}; a resume can only extend a run"
+            )
+        spec = dataclasses.replace(spec, config=spec.config.replace(total_steps=total_steps))
+    devices = runtime.start_devices()
+    setup = make_setup(spec.config)
+    recorded = make_spec(spec.config, spec.variant_names, len(spec.seeds), setup, spec.seeds[0])
+    if recorded.seeds != spec.seeds or recorded.env != spec.env:
+        raise RunDirError(
+            f"{run_dir.file('config.json')} does not match this version's env "
+            f"{spec.config.env!r}: recorded {spec.env}, built {recorded.env}"
+        )
+    check_memory(spec.config, setup, runtime.padded_run_count(len(spec.runs), len(devices)))
+    return Prepared(run_dir, spec, setup, devices, resume=True, overwrite=False)
 
 
 def run(
-    config: TrainConfig,
+    config: TrainConfig | None = None,
     variants: str | Sequence[str] = ("td3", "std3_c_lin"),
     seeds: int = 3,
     out_dir: str = "runs/default",
     *,
     resume: bool = False,
+    overwrite: bool = False,
+    total_steps: int | None = None,
     progress: bool = True,
     summary_best: int = 5,
     summary_last_fraction: float = 0.2,
     make_plots: bool = True,
     max_chunks: int | None = None,
+    hooks: Sequence[Hook] = (),
+    prepared: Prepared | None = None,
+    log: Callable[[str], None] | None = None,
 ) -> dict[str, Any]:
     """Train all runs of `variants` × `seeds` in one compiled program; write `out_dir`.
 
     Args:
-      config: the run configuration.
+      config: the run configuration (ignored with `resume`: the directory's is used).
       variants: variant names ("td3,std3_c_lin" or a list).
       seeds: number of seeds per variant (seeds 0..seeds-1).
-      out_dir: where config.json, metrics.csv, summary.json, plots, checkpoints/ and the
-        final policies go.
-      resume: continue from the newest readable checkpoint in `out_dir`.
-      progress: show a progress bar over the chunks.
+      out_dir: the run directory (see `rundir`).
+      resume: continue the run in `out_dir` from its newest readable checkpoint.
+      overwrite: replace a run already in `out_dir` (otherwise a non-empty directory is
+        refused).
+      total_steps: with `resume`, extend the run to this many steps.
+      progress: show a progress bar over the rounds.
       summary_best, summary_last_fraction: B and T_B/T_M of the summary protocol.
       make_plots: write the PNG plots.
       max_chunks: stop (checkpointed, resumable) after this many chunks in total.
+      hooks: extra `hook(report)` callables, called after the built-in ones every round.
+      prepared: the result of `prepare`/`prepare_resume`, when the caller checked first.
+      log: called with a line at each stage before training (warm-up, compiling).
 
     Returns:
       The summary dict (also written to summary.json).
+
+    Raises:
+      Interrupted: on SIGINT/SIGTERM, after saving what the message says.
     """
-    run_set = make_run_set(variants, seeds)
-    _, env_info = make_env(config)
-    os.makedirs(out_dir, exist_ok=True)
-    metrics_path = os.path.join(out_dir, "metrics.csv")
-    meta = {
-        "config": to_dict(config),
-        "variants": [v.name for v in run_set.variants],
-        "seeds": list(run_set.seeds),
-        "runs": [{"variant": v, "seed": s} for v, s in run_set.runs],
-        "env": {
-            "name": config.env,
-            "backend": env_info.backend,
-            "observation_size": env_info.observation_size,
-            "action_low": env_info.action_low.tolist(),
-            "action_high": env_info.action_high.tolist(),
-            "episode_length": env_info.episode_length,
-        },
-    }
-    with open(os.path.join(out_dir, "config.json"), "w") as f:
-        json.dump(meta, f, indent=2)
-
-    trainer = make_train(config, with_smoothing=needs_next_action(run_set.variants))
-    init = jax.jit(jax.vmap(trainer.init))
-    keys, hparams = initial_inputs(config, run_set)
-    train_chunk = jax.jit(jax.vmap(trainer.train_chunk), donate_argnums=0)
-    evaluate = jax.jit(jax.vmap(trainer.evaluate), donate_argnums=0)
-
-    t0 = time.time()
-    manager = checkpoint.make_manager(os.path.join(out_dir, "checkpoints"))
-    first_chunk = 0
-    restored = None
-    if resume:
-        restored = checkpoint.restore_latest(manager, jax.eval_shape(init, keys, hparams))
-    if restored is None:
-        state: TrainState = init(keys, hparams)
-    else:
-        first_chunk, state = restored
-    # Keep only the rows of chunks that are in the state we continue from.
-    keep_steps = config.warmup_steps + first_chunk * config.eval_every
-    rows = read_metrics(metrics_path) if os.path.exists(metrics_path) else []
-    if os.path.exists(metrics_path):
-        os.remove(metrics_path)
-    kept = [r for r in rows if r["step"] <= keep_steps] if first_chunk else []
-    if kept:
-        _append_rows(metrics_path, kept)
-
-    stop = {"requested": False}
-
-    def request_stop(signum, frame):  # noqa: ARG001
-        stop["requested"] = True
-        raise _StopRequested()
-
-    previous_handler = signal.signal(signal.SIGTERM, request_stop)
-    bar = None
-    if progress:
-        from tqdm.auto import tqdm
-
-        bar = tqdm(
-            total=config.num_chunks,
-            initial=first_chunk,
-            desc=f"{config.env} × {len(run_set.runs)} runs",
-            unit="chunk",
+    if prepared is None:
+        if resume:
+            prepared = prepare_resume(out_dir, total_steps)
+        else:
+            if config is None:
+                raise_config("run() needs a config unless resume=True")
+            prepared = prepare(config, variants, seeds, out_dir, overwrite=overwrite)
+    stop = StopFlag()
+    with stop.installed():
+        return _run(
+            prepared,
+            stop,
+            progress,
+            summary_best,
+            summary_last_fraction,
+            make_plots,
+            max_chunks,
+            hooks,
+            log or (lambda message: None),
         )
-    last_eval = None
-    chunk_index = first_chunk
-    try:
-        last_chunk = config.num_chunks if max_chunks is None else min(max_chunks, config.num_chunks)
-        for chunk_index in range(first_chunk, last_chunk):
-            state, chunk_metrics = train_chunk(state)
-            state, eval_metrics = evaluate(state)
-            chunk_metrics, eval_metrics = jax.device_get((chunk_metrics, eval_metrics))
-            step = config.warmup_steps + (chunk_index + 1) * config.eval_every
-            _check_finite(chunk_metrics, run_set, step)
-            rows = []
-            for i, (variant, seed) in enumerate(run_set.runs):
-                rows.append(
-                    {
-                        "step": step,
-                        "variant": variant,
-                        "seed": seed,
-                        "eval_return": float(eval_metrics.episode_return[i]),
-                        "eval_reward_per_step": float(eval_metrics.reward_per_step[i]),
-                        "eval_roughness": float(eval_metrics.roughness[i]),
-                        "eval_smoothness": float(eval_metrics.smoothness[i]),
-                        "smoothing_weight": float(eval_metrics.smoothing_weight[i]),
-                        "eval_fft_smoothness": float(eval_metrics.fft_smoothness[i]),
-                        "critic_loss": float(chunk_metrics.critic_loss[i]),
-                        "actor_loss": float(chunk_metrics.actor_loss[i]),
-                    }
+
+
+def _run(
+    prepared: Prepared,
+    stop: StopFlag,
+    progress: bool,
+    summary_best: int,
+    summary_last_fraction: float,
+    make_plots: bool,
+    max_chunks: int | None,
+    extra_hooks: Sequence[Hook],
+    log: Callable[[str], None],
+) -> dict[str, Any]:
+    run_dir, spec, setup = prepared.run_dir, prepared.spec, prepared.setup
+    config = spec.config
+    num_runs = len(spec.runs)
+    sharding = runtime.run_sharding(prepared.devices)
+    keys, hparams = initial_inputs(spec)
+    keys, hparams = jax.device_put(pad_runs((keys, hparams), prepared.num_padded), sharding)
+    vmapped_init = jax.jit(jax.vmap(lambda k, h: init(setup, k, h)), out_shardings=sharding)
+
+    store = None
+    first_chunk, state = 0, None
+    if prepared.resume:
+        store = run_dir.checkpoints()
+        like = jax.tree.map(
+            lambda x: jax.ShapeDtypeStruct((num_runs, *x.shape[1:]), x.dtype),
+            jax.eval_shape(vmapped_init, keys, hparams),
+        )
+        restored = store.restore_latest(like, spec.fingerprint())
+        if restored is not None:
+            first_chunk, host_state = restored
+            if first_chunk > config.num_chunks:
+                raise RunDirError(
+                    f"{run_dir.path} has a checkpoint of chunk {first_chunk}, past the "
+                    f"{config.num_chunks} chunks of total_steps={config.total_steps}"
                 )
-            _append_rows(metrics_path, rows)
-            checkpoint.save(manager, chunk_index + 1, state)
-            last_eval = eval_metrics
-            if bar is not None:
-                best = {
-                    v.name: np.mean([r["eval_return"] for r in rows if r["variant"] == v.name])
-                    for v in run_set.variants
-                }
-                bar.set_postfix({k: f"{x:.0f}" for k, x in best.items()})
-                bar.update(1)
-    except (KeyboardInterrupt, _StopRequested):
-        # The state of the last finished chunk is already checkpointed; the chunk in flight
-        # (if any) is lost and recomputed on --resume.
-        if bar is not None:
-            bar.close()
-        print(
-            f"\ninterrupted: checkpoint of chunk {chunk_index} is in {out_dir}; continue with"
-            f" --resume {out_dir}"
-        )
-        raise
-    finally:
-        signal.signal(signal.SIGTERM, previous_handler)
-        manager.close()
-    if bar is not None:
-        bar.close()
-    elapsed = time.time() - t0
+            state = jax.device_put(pad_runs(host_state, prepared.num_padded), sharding)
+        done = first_chunk == config.num_chunks
+        if done and run_dir.has_policy() and os.path.exists(run_dir.file("summary.json")):
+            store.close()
+            print(f"{run_dir.path} is already trained to {config.total_steps} steps")
+            return run_dir.read_summary()
+        # Only now does the directory change: the extended config, the rows to recompute.
+        run_dir.write_spec(spec)
+        run_dir.keep_metrics_through(config.warmup_steps + first_chunk * config.eval_every)
+    else:
+        run_dir.create(prepared.overwrite)
+        run_dir.write_spec(spec)
+        store = run_dir.checkpoints()
 
-    num_runs = len(run_set.runs)
-    checkpoint.save_tree(
-        os.path.join(out_dir, "policy"),
-        jax.tree.map(
-            lambda x: x[:num_runs],
+    saved: list[int] = [first_chunk] if first_chunk else []
+    last_eval: list[Any] = [None]
+    t0 = time.time()
+    close_bar = None
+    try:
+        if state is None:
+            log(f"warm-up: {config.warmup_steps} random steps × {num_runs} runs …")
+            state = vmapped_init(keys, hparams)
+        if stop.requested:
+            raise _stopped(stop, run_dir, saved, spec)
+        log("compiling the training program …")
+        t_compile = time.time()
+        round_fn = (
+            jax.jit(
+                jax.vmap(lambda s: train_round(setup, s)),
+                in_shardings=sharding,
+                out_shardings=sharding,
+                donate_argnums=0,
+            )
+            .lower(state)
+            .compile()
+        )
+        log(f"compiled in {time.time() - t_compile:.1f} s")
+        if stop.requested:
+            raise _stopped(stop, run_dir, saved, spec)
+        hooks: list[Hook] = [
+            check_finite_hook(spec),
+            csv_hook(run_dir),
+            checkpoint_hook(store, spec, saved),
+            lambda report: last_eval.__setitem__(0, report.metrics.eval),
+        ]
+        if progress:
+            bar_hook, close_bar = progress_hook(spec, first_chunk)
+            hooks.append(bar_hook)
+        hooks.extend(extra_hooks)
+        last_chunk = config.num_chunks if max_chunks is None else min(max_chunks, config.num_chunks)
+        state, chunk = train_loop(round_fn, state, spec, first_chunk, last_chunk, hooks, stop)
+        if stop.requested and chunk < config.num_chunks:
+            raise _stopped(stop, run_dir, saved, spec)
+    finally:
+        if close_bar is not None:
+            close_bar()
+        store.close()
+    elapsed = time.time() - t0
+    if chunk < config.num_chunks:  # max_chunks: a resumable partial run
+        return {"chunks_done": chunk, "wall_time_s": elapsed}
+    return finish(
+        run_dir, spec, state, summary_best, summary_last_fraction, make_plots, elapsed, last_eval[0]
+    )
+
+
+def _stopped(stop: StopFlag, run_dir: RunDir, saved: list[int], spec: RunSpec) -> Interrupted:
+    if saved:
+        step = spec.config.warmup_steps + saved[-1] * spec.config.eval_every
+        what = (
+            f"checkpoint of chunk {saved[-1]}/{spec.config.num_chunks} (env step {step}) is in "
+            f"{run_dir.file('checkpoints')}; continue with --resume {run_dir.path}"
+        )
+    else:
+        what = (
+            f"no chunk had finished, so no checkpoint was saved; --resume {run_dir.path} "
+            "starts the run from the beginning"
+        )
+    return Interrupted(f"interrupted by {stop.signal_name}: {what}")
+
+
+def finish(
+    run_dir: RunDir,
+    spec: RunSpec,
+    state: TrainState,
+    summary_best: int,
+    summary_last_fraction: float,
+    make_plots: bool,
+    elapsed: float,
+    last_eval: Any = None,
+) -> dict[str, Any]:
+    """Write the final policies, summary.json and the plots (`last_eval`: the last round's
+    `EvalMetrics`, for the action-trace plot)."""
+    num_runs = len(spec.runs)
+    run_dir.save_policy(
+        unpad_runs(
             {
                 "actor_params": state.actor_params,
                 "obs_mean": state.normalizer.obs_rms.mean,
                 "obs_var": state.normalizer.obs_rms.var,
             },
-        ),
+            num_runs,
+        )
     )
-    rows = read_metrics(metrics_path)
+    rows = run_dir.read_metrics()
     result = summary.summarize(
         rows,
-        [v.name for v in run_set.variants],
-        list(run_set.seeds),
-        config.total_steps,
+        spec.variant_names,
+        list(spec.seeds),
+        spec.config.total_steps,
         best=summary_best,
         last_fraction=summary_last_fraction,
     )
     result["wall_time_s"] = elapsed
-    result["env"] = config.env
+    result["env"] = spec.config.env
     result["machine"] = machine_info()
-    with open(os.path.join(out_dir, "summary.json"), "w") as f:
-        json.dump(result, f, indent=2)
-    if make_plots and last_eval is not None:
-        traces = {
-            variant: np.asarray(last_eval.actions[i])
-            for i, (variant, seed) in enumerate(run_set.runs)
-            if seed == run_set.seeds[0]
-        }
-        plots.write_plots(out_dir, rows, [v.name for v in run_set.variants], traces, config.env)
+    run_dir.write_summary(result)
+    if make_plots:
+        # The last evaluation's first episode, of the first seed of each variant.
+        traces = {}
+        if last_eval is not None:
+            for i, (variant, seed) in enumerate(spec.runs):
+                if seed == spec.seeds[0]:
+                    traces[variant] = np.asarray(last_eval.actions[i])
+        plots.write_plots(run_dir.path, rows, spec.variant_names, traces, spec.config.env)
     return result
-
-
-def _check_finite(chunk_metrics, run_set: RunSet, step: int) -> None:
-    bad = np.flatnonzero(np.asarray(chunk_metrics.nonfinite)[: len(run_set.runs)])
-    if bad.size:
-        who = ", ".join(f"{run_set.runs[i][0]} seed {run_set.runs[i][1]}" for i in bad)
-        raise NonFiniteLossError(f"non-finite loss in the chunk ending at env step {step}: {who}")

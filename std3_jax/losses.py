@@ -12,7 +12,7 @@ from flax import linen as nn
 
 from std3_jax import roughness
 from std3_jax.buffer import Transition
-from std3_jax.variants import HyperParams
+from std3_jax.variants import REGULARIZER_CONTRASTIVE, REGULARIZER_SUPERVISED, HyperParams
 
 Params = chex.ArrayTree
 
@@ -35,8 +35,8 @@ def make_losses(
     critic: nn.Module,
     roughness_weights: jax.Array,
     *,
-    with_next_action: bool = True,
-    with_spatial: bool = False,
+    use_smoothing: bool = True,
+    use_spatial: bool = False,
 ) -> Losses:
     """Bind the networks and the roughness norm P into the TD3/STD3 loss closures.
 
@@ -44,9 +44,9 @@ def make_losses(
       actor: μ(s; θ_μ), outputs in [−1, 1]^A.
       critic: twin Q(s, a; θ_Q), outputs [..., 2].
       roughness_weights: diagonal of P in the agent's action units (ρ of eq. 4).
-      with_next_action: compute μ(s_{t+1}) for the S/C regularisers; False compiles the
+      use_smoothing: compute μ(s_{t+1}) for the S/C regularisers; False compiles the
         plain TD3 actor loss (no extra forward pass).
-      with_spatial: compute the CAPS spatial term.
+      use_spatial: compute the CAPS spatial term.
     """
     rho = jax.vmap(roughness.immediate_roughness, in_axes=(0, 0, None))
 
@@ -81,10 +81,10 @@ def make_losses(
         """L_μ,smooth = −E[Q₁(s, μ(s))] + λ_s R_smooth, eq. (6).
 
         R_smooth = E[ρ(a_t, μ(s_{t+1}))] (supervised) or E[ρ(μ(s_t), μ(s_{t+1}))]
-        (contrastive), selected by the traced flags in `hp`; μ(s_t) is shared with L_μ.
+        (contrastive), selected by the traced `hp.regularizer`; μ(s_t) is shared with L_μ.
         """
         batch_size = batch.obs.shape[0]
-        if with_next_action:
+        if use_smoothing:
             both = actor.apply(actor_params, jnp.concatenate([batch.obs, batch.next_obs]))
             action, next_action = both[:batch_size], both[batch_size:]
         else:
@@ -92,13 +92,15 @@ def make_losses(
         q_value = jnp.mean(critic.apply(critic_params, batch.obs, action)[..., 0])
         loss = -q_value
         penalty = jnp.float32(0.0)
-        if with_next_action:
+        if use_smoothing:
             supervised = jnp.mean(rho(batch.action, next_action, roughness_weights))
             contrastive = jnp.mean(rho(action, next_action, roughness_weights))
-            penalty = hp.supervised * supervised + hp.contrastive * contrastive
+            is_supervised = (hp.regularizer == REGULARIZER_SUPERVISED).astype(jnp.float32)
+            is_contrastive = (hp.regularizer == REGULARIZER_CONTRASTIVE).astype(jnp.float32)
+            penalty = is_supervised * supervised + is_contrastive * contrastive
             loss = loss + smoothing_weight * penalty
         spatial = jnp.float32(0.0)
-        if with_spatial:
+        if use_spatial:
             perturbed = batch.obs + hp.spatial_sigma * jax.random.normal(key, batch.obs.shape)
             spatial = jnp.mean(rho(action, actor.apply(actor_params, perturbed), roughness_weights))
             loss = loss + hp.spatial_weight * spatial

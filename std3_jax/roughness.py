@@ -121,3 +121,30 @@ def fft_smoothness(xs: jax.Array, mask: jax.Array | None = None) -> jax.Array:
     n_bins = freqs.shape[0]
     per_component = 2.0 / n_bins * jnp.sum(amplitudes * freqs[:, None], axis=0)
     return jnp.mean(per_component)
+
+
+ROUGHNESS_NORMS = ("normalized", "unscaled")
+
+
+def agent_weights(norm: str, low: jax.Array, high: jax.Array) -> jax.Array:
+    """Diagonal P for actions in agent units [−1, 1] equal to the env-unit P of `norm`.
+
+    An agent action a maps to low + (a + 1) Δa / 2, so a difference scales by Δa / 2:
+    ρ_norm (P = Δa⁻² in env units) is P = 1/4 in agent units, and the unscaled P = I is
+    P = (Δa / 2)² there.
+    """
+    low, high = jnp.asarray(low, jnp.float32), jnp.asarray(high, jnp.float32)
+    if norm == "normalized":
+        return jnp.full(low.shape, 0.25, jnp.float32)
+    if norm == "unscaled":
+        return jnp.square((high - low) / 2.0)
+    raise ValueError(f"roughness norm must be one of {ROUGHNESS_NORMS}, got {norm!r}")
+
+
+def env_weights(norm: str, low: jax.Array, high: jax.Array) -> jax.Array | None:
+    """P for actions in env units: Δa⁻² for ρ_norm, None (P = I) for the unscaled norm."""
+    if norm == "normalized":
+        return normalized_weights(low, high)
+    if norm == "unscaled":
+        return None
+    raise ValueError(f"roughness norm must be one of {ROUGHNESS_NORMS}, got {norm!r}")

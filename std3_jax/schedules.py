@@ -22,21 +22,28 @@ def _check_finite(name: str, value: float) -> None:
         raise ValueError(f"{name} must be finite, got {value}")
 
 
-def validate_fixed(value: float) -> None:
-    """Raise ValueError unless λ ≥ 0."""
-    _check_finite("smoothing_weight (λ)", value)
+def validate_fixed(value: float, *, name: str = "lam") -> None:
+    """Raise ValueError unless λ ≥ 0; `name` is the caller's name for λ."""
+    _check_finite(name, value)
     if value < 0:
-        raise ValueError(f"smoothing_weight (λ) must be >= 0, got {value}")
+        raise ValueError(f"{name} must be >= 0, got {value}")
 
 
-def validate_linear(f_p1: float, lam_max: float) -> None:
-    """Raise ValueError unless f_p1 ∈ [0, 1) and λ_M ≥ 0."""
-    _check_finite("f_p1", f_p1)
-    _check_finite("lam_max (λ_M)", lam_max)
+def validate_linear(
+    f_p1: float, lam_max: float, *, names: tuple[str, str] = ("f_p1", "lam_max")
+) -> None:
+    """Raise ValueError unless f_p1 ∈ [0, 1) and λ_M ≥ 0; `names` are the caller's names."""
+    f_name, lam_name = names
+    _check_finite(f_name, f_p1)
+    _check_finite(lam_name, lam_max)
     if not 0.0 <= f_p1 < 1.0:
-        raise ValueError(f"f_p1 (end of phase 1) must be in [0, 1), got {f_p1}")
+        raise ValueError(f"{f_name} (end of phase 1) must be in [0, 1), got {f_p1}")
     if lam_max < 0:
-        raise ValueError(f"lam_max (λ_M) must be >= 0, got {lam_max}")
+        raise ValueError(f"{lam_name} must be >= 0, got {lam_max}")
+
+
+_ADAPTIVE_NAMES = {arg: arg for arg in ("lam_min", "lam_max", "rho_min", "rho_max")}
+_ADAPTIVE_NAMES.update({arg: arg for arg in ("s_up", "s_down", "lam_init", "ema")})
 
 
 def validate_adaptive(
@@ -48,33 +55,47 @@ def validate_adaptive(
     s_down: float = 0.5,
     lam_init: float | None = None,
     ema: float | None = None,
+    *,
+    names: dict[str, str] | None = None,
 ) -> None:
-    """Raise ValueError unless 0 ≤ λ_m ≤ λ_0 ≤ λ_M, ρ_m ≤ ρ_M, s⁺ > 1, s⁻ ∈ (0, 1), α ∈ (0, 1]."""
-    for name, v in [
-        ("lam_min (λ_m)", lam_min),
-        ("lam_max (λ_M)", lam_max),
-        ("rho_min (ρ_m)", rho_min),
-        ("rho_max (ρ_M)", rho_max),
-        ("s_up (s⁺)", s_up),
-        ("s_down (s⁻)", s_down),
-    ]:
-        _check_finite(name, v)
-    if not 0.0 <= lam_min <= lam_max:
-        raise ValueError(f"need 0 <= lam_min <= lam_max, got lam_min={lam_min}, lam_max={lam_max}")
+    """Raise ValueError unless 0 ≤ λ_m ≤ λ_0 ≤ λ_M, ρ_m ≤ ρ_M, s⁺ > 1, s⁻ ∈ (0, 1), α ∈ (0, 1].
+
+    `names` maps each argument name to the caller's name for it in the messages.
+    """
+    n = {**_ADAPTIVE_NAMES, **(names or {})}
+    values = dict(lam_min=lam_min, lam_max=lam_max, rho_min=rho_min, rho_max=rho_max)
+    values.update(s_up=s_up, s_down=s_down)
+    if lam_init is not None:
+        values["lam_init"] = lam_init
+    if ema is not None:
+        values["ema"] = ema
+    for arg, v in values.items():
+        _check_finite(n[arg], v)
+    if lam_min < 0:
+        raise ValueError(f"{n['lam_min']} must be >= 0, got {lam_min}")
+    if lam_min > lam_max:
+        raise ValueError(
+            f"need {n['lam_min']} <= {n['lam_max']}, got {n['lam_min']}={lam_min}, "
+            f"{n['lam_max']}={lam_max}"
+        )
     if rho_min > rho_max:
-        raise ValueError(f"need rho_min <= rho_max, got rho_min={rho_min}, rho_max={rho_max}")
+        raise ValueError(
+            f"need {n['rho_min']} <= {n['rho_max']}, got {n['rho_min']}={rho_min}, "
+            f"{n['rho_max']}={rho_max}"
+        )
     if rho_min < 0:
-        raise ValueError(f"rho_min must be >= 0 (roughness is non-negative), got {rho_min}")
+        raise ValueError(f"{n['rho_min']} must be >= 0 (roughness is non-negative), got {rho_min}")
     if not s_up > 1.0:
-        raise ValueError(f"s_up (s⁺) must be > 1, got {s_up}")
+        raise ValueError(f"{n['s_up']} must be > 1, got {s_up}")
     if not 0.0 < s_down < 1.0:
-        raise ValueError(f"s_down (s⁻) must be in (0, 1), got {s_down}")
+        raise ValueError(f"{n['s_down']} must be in (0, 1), got {s_down}")
     if lam_init is not None and not lam_min <= lam_init <= lam_max:
         raise ValueError(
-            f"lam_init (λ_0) must be in [lam_min, lam_max] = [{lam_min}, {lam_max}], got {lam_init}"
+            f"{n['lam_init']} must be in [{n['lam_min']}, {n['lam_max']}] = "
+            f"[{lam_min}, {lam_max}], got {lam_init}"
         )
     if ema is not None and not 0.0 < ema <= 1.0:
-        raise ValueError(f"ema coefficient α must be in (0, 1], got {ema}")
+        raise ValueError(f"{n['ema']} must be in (0, 1], got {ema}")
 
 
 def fixed(value: float) -> Schedule:

@@ -7,19 +7,33 @@ each, the `quick` preset) in one vmapped program and prints a paper-style table.
 from __future__ import annotations
 
 import argparse
-import json
-import os
 import sys
+import time
 
+DEFAULT_ENV = "pendulum"
 DEFAULT_VARIANTS = "td3,std3_c_lin"
+DEFAULT_SEEDS = 3
+DEFAULT_PRESET = "quick"
+
+EPILOG = """\
+exit status: 0 done; 2 invalid command line or config; 3 run directory problem (not empty,
+not writable, not a run, checkpoint of another config); 4 out of memory or devices failed to
+start; 5 a loss became NaN/inf; 130 interrupted (Ctrl-C or SIGTERM; the message says what was
+saved). A traceback is a bug.
+
+--resume DIR continues DIR with the config it was started with; add --total-steps N (larger
+than the run's) to extend a finished or interrupted run.
+"""
 
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="python -m std3_jax.train",
         description="Train TD3 / smoothed TD3 variants × seeds in one compiled program.",
+        epilog=EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    parser.add_argument("--env", default="pendulum", help="environment name (see envs.make)")
+    parser.add_argument("--env", default=None, help=f"environment name (default {DEFAULT_ENV})")
     parser.add_argument(
         "--backend",
         default=None,
@@ -27,17 +41,20 @@ def build_parser() -> argparse.ArgumentParser:
         "(default: the env's measured default)",
     )
     parser.add_argument(
-        "--variant", default=DEFAULT_VARIANTS, help="comma-separated variants, e.g. td3,std3_c_lin"
+        "--variant",
+        default=None,
+        help=f"comma-separated variants (default {DEFAULT_VARIANTS})",
     )
-    parser.add_argument("--seeds", type=int, default=3, help="seeds per variant")
     parser.add_argument(
-        "--total-steps", type=int, default=None, help="env steps per run, warm-up included"
+        "--seeds", default=None, help=f"seeds per variant (default {DEFAULT_SEEDS})"
     )
-    parser.add_argument("--eval-every", type=int, default=None, help="env steps between evals")
-    parser.add_argument("--preset", default="quick", choices=("paper", "quick"))
-    parser.add_argument("--out", default=None, help="output directory (default runs/ENV)")
+    parser.add_argument("--total-steps", default=None, help="env steps per run, warm-up included")
+    parser.add_argument("--eval-every", default=None, help="env steps between evaluations")
+    parser.add_argument("--preset", default=None, choices=("paper", "quick"), help="default quick")
+    parser.add_argument("--out", default=None, help="run directory (default runs/ENV)")
+    parser.add_argument("--overwrite", action="store_true", help="replace the run already in --out")
     parser.add_argument(
-        "--resume", default=None, metavar="DIR", help="continue the interrupted run in DIR"
+        "--resume", default=None, metavar="DIR", help="continue (or extend) the run in DIR"
     )
     parser.add_argument(
         "--set",
@@ -50,88 +67,128 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def resolve(args: argparse.Namespace):
-    """Parse and validate everything before compiling; returns (config, variants, seeds, out)."""
-    from std3_jax import presets
-    from std3_jax.config import TrainConfig, parse_assignment
-    from std3_jax.experiment import make_run_set
+def _int_flag(flag: str, raw: str | None) -> int | None:
+    from std3_jax.config import parse_int
+    from std3_jax.errors import ConfigError
 
-    if args.resume:
-        with open(os.path.join(args.resume, "config.json")) as f:
-            meta = json.load(f)
-        values = {k: tuple(v) if isinstance(v, list) else v for k, v in meta["config"].items()}
-        config = TrainConfig(**values)
-        return config, ",".join(meta["variants"]), len(meta["seeds"]), args.resume
-    config = presets.preset(args.env, args.preset)
+    if raw is None:
+        return None
+    try:
+        value = parse_int(raw)
+    except (ValueError, OverflowError):
+        raise ConfigError(f"{flag} expects an integer, got {raw!r}") from None
+    if value <= 0:
+        raise ConfigError(f"{flag} must be a positive integer, got {raw}")
+    return value
+
+
+def resolve(args: argparse.Namespace):
+    """Parse and validate a new run's flags; returns (config, variants, seeds, out)."""
+    from std3_jax import presets
+    from std3_jax.config import parse_assignment
+    from std3_jax.errors import ConfigError
+    from std3_jax.experiment import MAX_RUNS
+    from std3_jax.variants import parse_variants
+
+    env = args.env if args.env is not None else DEFAULT_ENV
+    config = presets.preset(env, args.preset or DEFAULT_PRESET)
     changes = {}
-    if args.total_steps is not None:
-        if args.total_steps <= 0:
-            raise ValueError(f"--total-steps must be a positive integer, got {args.total_steps}")
-        changes["total_steps"] = args.total_steps
-    if args.eval_every is not None:
-        changes["eval_every"] = args.eval_every
+    total_steps = _int_flag("--total-steps", args.total_steps)
+    if total_steps is not None:
+        changes["total_steps"] = total_steps
+    eval_every = _int_flag("--eval-every", args.eval_every)
+    if eval_every is not None:
+        changes["eval_every"] = eval_every
     if args.backend is not None:
         changes["backend"] = args.backend
     for assignment in args.set:  # applied together, then validated once
-        key, value = parse_assignment(config, assignment)
+        key, value = parse_assignment(assignment)
+        if key == "env":
+            raise ConfigError("choose the env with --env, not --set env=…")
         changes[key] = value
     if changes:
         config = config.replace(**changes)
-    run_set = make_run_set(args.variant, args.seeds)
-    out = args.out or os.path.join("runs", args.env)
-    return config, ",".join(v.name for v in run_set.variants), args.seeds, out
+    variants = parse_variants(args.variant if args.variant is not None else DEFAULT_VARIANTS)
+    seeds = _int_flag("--seeds", args.seeds) or DEFAULT_SEEDS
+    if seeds > MAX_RUNS:
+        raise ConfigError(f"--seeds must be at most {MAX_RUNS}, got {seeds}")
+    out = args.out if args.out is not None else f"runs/{env}"
+    return config, ",".join(v.name for v in variants), seeds, out
 
 
-def use_all_cores() -> None:
-    """On a CPU-only machine, expose one XLA host device per core (before JAX starts).
+def _check_resume_flags(args: argparse.Namespace) -> None:
+    from std3_jax.errors import ConfigError
 
-    One XLA:CPU program runs its elementwise fusions on one thread; sharding the run axis
-    over one device per core is how a single process uses every core.
-    """
-    import jax
-
-    if (
-        os.environ.get("JAX_PLATFORMS", "cpu") in ("", "cpu")
-        and "JAX_NUM_CPU_DEVICES" not in os.environ
-    ):
-        jax.config.update("jax_num_cpu_devices", max(1, os.cpu_count() or 1))
-
-
-def enable_compilation_cache() -> None:
-    """Persist compiled programs under the user cache dir, so a second run starts fast."""
-    import jax
-
-    cache = os.path.join(
-        os.environ.get("XDG_CACHE_HOME", os.path.expanduser("~/.cache")), "std3_jax", "jax"
-    )
-    jax.config.update("jax_compilation_cache_dir", cache)
-    jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+    given = [
+        flag
+        for flag, value in (
+            ("--env", args.env),
+            ("--backend", args.backend),
+            ("--variant", args.variant),
+            ("--seeds", args.seeds),
+            ("--eval-every", args.eval_every),
+            ("--preset", args.preset),
+            ("--out", args.out),
+            ("--set", args.set or None),
+            ("--overwrite", args.overwrite or None),
+        )
+        if value is not None
+    ]
+    if given:
+        raise ConfigError(
+            f"--resume continues a run with the config it was started with; {given[0]} "
+            "cannot change it (only --total-steps N, to extend the run, and --no-progress "
+            "may be given)"
+        )
 
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
-        config, variants, seeds, out = resolve(args)
-    except ValueError as err:
-        print(f"error: {err}", file=sys.stderr)
-        return 2
-    use_all_cores()
-    enable_compilation_cache()
-    from std3_jax import experiment, summary
-
-    on = config.env if config.backend is None else f"{config.env} ({config.backend})"
-    print(f"training {variants} × {seeds} seeds on {on} for {config.total_steps} steps → {out}")
-    try:
-        result = experiment.run(
-            config, variants, seeds, out, resume=bool(args.resume), progress=not args.no_progress
-        )
-    except KeyboardInterrupt:
+        return _main(args)
+    except KeyboardInterrupt:  # before the training loop's own handler is installed
+        print("\ninterrupted before training started; nothing was written", file=sys.stderr)
         return 130
-    except experiment.NonFiniteLossError as err:
+
+
+def _main(args: argparse.Namespace) -> int:
+    from std3_jax import experiment, runtime, summary
+    from std3_jax.errors import EXIT_INTERRUPTED, Std3Error
+
+    def log(message: str) -> None:
+        print(message, file=sys.stderr, flush=True)
+
+    try:
+        runtime.use_all_cores()
+        runtime.enable_compilation_cache()
+
+        if args.resume is not None:
+            _check_resume_flags(args)
+            total_steps = _int_flag("--total-steps", args.total_steps)
+            prepared = experiment.prepare_resume(args.resume, total_steps)
+        else:
+            config, variants, seeds, out = resolve(args)
+            prepared = experiment.prepare(config, variants, seeds, out, overwrite=args.overwrite)
+        spec = prepared.spec
+        config = spec.config
+        on = config.env if config.backend is None else f"{config.env} ({config.backend})"
+        verb = "resuming" if prepared.resume else "training"
+        print(
+            f"{verb} {','.join(spec.variant_names)} × {len(spec.seeds)} seeds on {on} for "
+            f"{config.total_steps} steps → {prepared.run_dir.path}",
+            flush=True,
+        )
+        t0 = time.time()
+        result = experiment.run(prepared=prepared, progress=not args.no_progress, log=log)
+    except experiment.Interrupted as err:
+        print(f"\n{err}", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except Std3Error as err:
         print(f"error: {err}", file=sys.stderr)
-        return 1
-    print(summary.format_table(result, config.env))
-    print(f"wall time {result['wall_time_s']:.0f} s; results in {out}")
+        return err.exit_code
+    if "variants" in result:
+        print(summary.format_table(result, config.env))
+    print(f"wall time {time.time() - t0:.0f} s; results in {prepared.run_dir.path}")
     return 0
 
 

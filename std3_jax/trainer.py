@@ -1,32 +1,38 @@
-"""`make_train(config) -> (init, train_chunk, evaluate)`: the jitted STD3 trainer.
+"""The STD3 trainer as module-level pure functions over a static `TrainSetup`.
 
-Every function is pure, takes and returns the whole `TrainState`, and contains no Python
-branch on traced values, so `jax.vmap` over seeds and variants (stacked `HyperParams`)
-turns any of them into one program for all runs. The host loop (see `experiment.py`)
-only calls them between chunks.
+Every function takes the setup (networks, optimisers, env facts: nothing traced) and the
+whole `TrainState`, and has no Python branch on traced values, so `jax.vmap` over seeds and
+variants (stacked `HyperParams`) turns any of them into one program for all runs.
+`make_train(config)` binds them into the `Trainer` the host loop (`experiment.py`) and
+`make_train_fn` call.
+
+One training round is `train_chunk` (`eval_every` env steps, TD3 updates), then
+`evaluate` (E deterministic episodes; pure, the state is untouched), then
+`adapt_smoothing` (the adaptive schedule's λ_k from ρ̃).
 """
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable
 from typing import NamedTuple
 
 import chex
 import jax
 import jax.numpy as jnp
-import numpy as np
 import optax
 from brax.envs.base import Env
 from brax.envs.base import State as EnvState
 from flax import struct
 
 import envs
+from envs import EnvInfo
 from envs.wrappers import FreshAutoResetWrapper
-from std3_jax import buffer, networks, normalization, roughness, schedules
+from std3_jax import buffer, exploration, normalization, roughness, schedules
 from std3_jax.config import TrainConfig
 from std3_jax.evaluation import EpisodeMetrics, make_episode_runner
-from std3_jax.losses import make_losses
-from std3_jax.networks import Actor, TwinCritic
+from std3_jax.losses import ActorLossInfo, Losses, make_losses
+from std3_jax.networks import Actor, TwinCritic, to_env_units
 from std3_jax.variants import SCHEDULE_ADAPTIVE, SCHEDULE_LINEAR, HyperParams
 
 Params = chex.ArrayTree
@@ -58,8 +64,21 @@ class TrainState:
     smoothing: SmoothingState
     hparams: HyperParams
     env_steps: jax.Array
-    gradient_steps: jax.Array
+    critic_steps: jax.Array  # critic (gradient) updates
+    actor_steps: jax.Array  # actor and target updates, one per policy_delay critic updates
     key: jax.Array
+
+
+class StepMetrics(NamedTuple):
+    """One training step: `policy_delay` critic updates, then one actor update."""
+
+    critic_loss: jax.Array  # mean over the critic updates
+    actor_loss: jax.Array
+    q_value: jax.Array  # mean Q(s_t, a_t) over the critic batches
+    smoothness_penalty: jax.Array  # R_smooth of the run's regulariser
+    spatial_penalty: jax.Array  # CAPS spatial term (0 unless use_spatial)
+    smoothing_weight: jax.Array  # λ_s(f) of the actor update
+    nonfinite: jax.Array  # True if a loss was NaN/inf
 
 
 class ChunkMetrics(NamedTuple):
@@ -69,7 +88,7 @@ class ChunkMetrics(NamedTuple):
     actor_loss: jax.Array
     q_value: jax.Array
     smoothness_penalty: jax.Array
-    smoothing_weight: jax.Array
+    smoothing_weight: jax.Array  # λ_s of the chunk's last actor update
     nonfinite: jax.Array  # True if any loss in the chunk was NaN/inf
 
 
@@ -77,9 +96,9 @@ class EvalMetrics(NamedTuple):
     """Evaluation results (means over the E episodes), eq. (7) and sec. 5.3."""
 
     episode_return: jax.Array
-    reward_per_step: jax.Array
-    roughness: jax.Array
-    smoothness: jax.Array
+    reward_per_step: jax.Array  # R̃_π
+    roughness: jax.Array  # ρ̃_π
+    smoothness: jax.Array  # s̃
     fft_smoothness: jax.Array
     smoothing_weight: jax.Array  # λ_s in force during the chunk just evaluated
     episode_returns: jax.Array  # [E]
@@ -87,356 +106,426 @@ class EvalMetrics(NamedTuple):
     actions: jax.Array  # [T, A] the first episode's actions, env units
 
 
+class RoundMetrics(NamedTuple):
+    """One training round: the chunk's training metrics and the evaluation after it."""
+
+    train: ChunkMetrics
+    eval: EvalMetrics
+
+
+@dataclasses.dataclass(frozen=True)
+class TrainSetup:
+    """The static half of a trainer: config, envs, networks, optimisers, roughness norm."""
+
+    config: TrainConfig
+    env: Env  # time-limited; evaluation episodes run on it
+    train_env: Env  # `env` with fresh-key automatic resets
+    info: EnvInfo
+    actor: Actor
+    critic: TwinCritic
+    actor_optimizer: optax.GradientTransformation
+    critic_optimizer: optax.GradientTransformation
+    losses: Losses
+
+
 class Trainer(NamedTuple):
-    """The pure functions of a trainer; `jit`/`vmap` them at the call site."""
+    """The pure functions of a trainer bound to its setup; `jit`/`vmap` them at the call
+    site. `train_round` is what training runs: chunk, evaluation, λ update."""
 
     init: Callable[[jax.Array, HyperParams], TrainState]
     train_chunk: Callable[[TrainState], tuple[TrainState, ChunkMetrics]]
-    evaluate: Callable[[TrainState], tuple[TrainState, EvalMetrics]]
-
-
-class EnvInfo(NamedTuple):
-    """Static facts about the training environment."""
-
-    observation_size: int
-    action_size: int
-    action_low: np.ndarray
-    action_high: np.ndarray
-    episode_length: int
-    backend: str  # the physics backend in use ("jax" for the pure-JAX envs)
+    evaluate: Callable[[TrainState, jax.Array], EvalMetrics]
+    adapt_smoothing: Callable[[TrainState, jax.Array], TrainState]
+    train_round: Callable[[TrainState], tuple[TrainState, RoundMetrics]]
 
 
 def make_env(config: TrainConfig) -> tuple[Env, EnvInfo]:
-    """The time-limited env of `config` and its static sizes and action bounds."""
+    """The time-limited env of `config` and its static facts."""
     overrides = {} if config.backend is None else {"backend": config.backend}
     env = envs.make(config.env, episode_length=config.episode_length, **overrides)
-    low, high = envs.action_bounds(env)
-    return env, EnvInfo(
-        observation_size=int(env.observation_size),
-        action_size=int(env.action_size),
-        action_low=low,
-        action_high=high,
-        episode_length=int(env.episode_length),
-        backend=str(env.backend),
-    )
+    return env, envs.env_info(env)
 
 
-def agent_roughness_weights(config: TrainConfig, info: EnvInfo) -> np.ndarray:
-    """Diagonal P for actions in agent units [−1, 1], equal to the env-unit P of
-    `config.roughness_norm` (ρ_norm: Δa⁻² with Δa the env range; unscaled: P = I)."""
-    half_range = (info.action_high - info.action_low) / 2.0
-    if config.roughness_norm == "normalized":
-        return np.full(info.action_size, 0.25, np.float32)
-    return np.square(half_range).astype(np.float32)
-
-
-def env_roughness_weights(config: TrainConfig, info: EnvInfo) -> jax.Array | None:
-    """P for actions in env units (None = identity)."""
-    if config.roughness_norm == "normalized":
-        return roughness.normalized_weights(info.action_low, info.action_high)
-    return None
-
-
-def smoothing_weight(hp: HyperParams, smoothing: SmoothingState, progress: jax.Array) -> jax.Array:
-    """λ_s(f) of the run's schedule: fixed λ, the linear ramp, or the adaptive λ_k."""
-    linear = schedules.linear_value(progress, hp.f_p1, hp.lin_max_weight)
-    return jnp.where(
-        hp.schedule_kind == SCHEDULE_LINEAR,
-        linear,
-        jnp.where(
-            hp.schedule_kind == SCHEDULE_ADAPTIVE, smoothing.adaptive_weight, hp.fixed_weight
+def make_setup(config: TrainConfig) -> TrainSetup:
+    """Build the env, the networks, the optimisers and the losses of `config`."""
+    env, info = make_env(config)
+    actor = Actor(config.actor_hidden, info.action_size)
+    critic = TwinCritic(config.critic_hidden)
+    weights = roughness.agent_weights(config.roughness_norm, info.action_low, info.action_high)
+    return TrainSetup(
+        config=config,
+        env=env,
+        train_env=FreshAutoResetWrapper(env),
+        info=info,
+        actor=actor,
+        critic=critic,
+        actor_optimizer=optax.adam(config.actor_lr),
+        critic_optimizer=optax.adam(config.critic_lr),
+        losses=make_losses(
+            actor,
+            critic,
+            weights,
+            use_smoothing=config.use_smoothing,
+            use_spatial=config.use_spatial,
         ),
     )
 
 
-def make_train(config: TrainConfig, *, with_smoothing: bool = True) -> Trainer:
+def progress(setup: TrainSetup, state: TrainState) -> jax.Array:
+    """Training progress f = env_steps / total_steps ∈ [0, 1] (warm-up included)."""
+    return state.env_steps.astype(jnp.float32) / setup.config.total_steps
+
+
+def smoothing_weight(hp: HyperParams, smoothing: SmoothingState, progress: jax.Array) -> jax.Array:
+    """λ_s(f) of the run's schedule: the fixed λ, the linear ramp or the adaptive λ_k."""
+    linear = schedules.linear_value(progress, hp.f_p1, hp.lin_max_weight)
+    return jnp.where(
+        hp.schedule == SCHEDULE_LINEAR,
+        linear,
+        jnp.where(hp.schedule == SCHEDULE_ADAPTIVE, smoothing.adaptive_weight, hp.fix_weight),
+    )
+
+
+def normalized_obs(setup: TrainSetup, state: TrainState, obs: jax.Array) -> jax.Array:
+    """`obs` normalised with the run's current statistics (unchanged if normalize_obs is off)."""
+    if not setup.config.normalize_obs:
+        return obs
+    return normalization.normalize_obs(state.normalizer.obs_rms, obs, state.hparams.obs_clip)
+
+
+def env_units(setup: TrainSetup, action: jax.Array) -> jax.Array:
+    """An agent action in [−1, 1] in the env's units."""
+    return to_env_units(action, setup.info.action_low, setup.info.action_high)
+
+
+def explore(setup: TrainSetup, state: TrainState, key: jax.Array) -> tuple[TrainState, jax.Array]:
+    """Behaviour policy β(s) = clip(μ(s) + ε, −1, 1), ε Gaussian or Ornstein-Uhlenbeck.
+
+    Returns the state with the new noise x_t and the agent-unit action.
+    """
+    hp = state.hparams
+    mean = setup.actor.apply(state.actor_params, normalized_obs(setup, state, state.env_state.obs))
+    if setup.config.noise_type == "ou":
+        noise = exploration.ou_noise(
+            state.exploration_state, key, hp.exploration_noise, hp.ou_theta
+        )
+    else:
+        noise = exploration.gaussian_noise(key, mean.shape, hp.exploration_noise)
+    return state.replace(exploration_state=noise), jnp.clip(mean + noise, -1.0, 1.0)
+
+
+def reward_penalty(setup: TrainSetup, state: TrainState, action: jax.Array) -> jax.Array:
+    """r_S = −ρ_norm(a_{t−1}, a_t) of the executed pair, 0 at an episode's first step."""
+    low, high = setup.info.action_low, setup.info.action_high
+    r_s = -roughness.immediate_roughness(
+        env_units(setup, state.prev_action),
+        env_units(setup, action),
+        roughness.normalized_weights(low, high),
+    )
+    first = state.env_state.info["steps"] == 0
+    return jnp.where(first, 0.0, r_s)
+
+
+def env_step(setup: TrainSetup, state: TrainState, action: jax.Array) -> TrainState:
+    """Step the training env with an agent-unit action, store the transition, update the
+    normalisation statistics."""
+    hp = state.hparams
+    env_state = setup.train_env.step(state.env_state, env_units(setup, action))
+    done = env_state.done
+    truncated = env_state.info["truncation"]
+    reward = env_state.reward
+    if setup.config.use_reward_penalty:
+        reward = reward + hp.reward_penalty_weight * reward_penalty(setup, state, action)
+    final_obs = env_state.info["final_obs"]
+    transition = buffer.Transition(
+        obs=state.env_state.obs,
+        action=action,
+        reward=reward,
+        next_obs=final_obs,
+        terminated=done * (1.0 - truncated),
+        truncated=truncated,
+    )
+    normalizer = normalization.update(state.normalizer, final_obs, reward, done, hp.gamma)
+    return state.replace(
+        buffer=buffer.insert(state.buffer, transition),
+        normalizer=normalizer,
+        env_state=env_state,
+        exploration_state=jnp.where(done > 0, 0.0, state.exploration_state),
+        prev_action=action,
+        env_steps=state.env_steps + 1,
+    )
+
+
+def init(setup: TrainSetup, key: jax.Array, hparams: HyperParams) -> TrainState:
+    """Networks, optimisers, an empty buffer and a reset env, then the warm-up."""
+    info = setup.info
+    key, actor_key, critic_key, env_key, warmup_key = jax.random.split(key, 5)
+    obs = jnp.zeros((1, info.observation_size))
+    act = jnp.zeros((1, info.action_size))
+    actor_params = setup.actor.init(actor_key, obs)
+    critic_params = setup.critic.init(critic_key, obs, act)
+    state = TrainState(
+        actor_params=actor_params,
+        critic_params=critic_params,
+        target_actor_params=actor_params,
+        target_critic_params=critic_params,
+        actor_opt_state=setup.actor_optimizer.init(actor_params),
+        critic_opt_state=setup.critic_optimizer.init(critic_params),
+        buffer=buffer.init(setup.config.buffer_size, info.observation_size, info.action_size),
+        normalizer=normalization.init(info.observation_size),
+        env_state=setup.train_env.reset(env_key),
+        exploration_state=jnp.zeros(info.action_size),
+        prev_action=jnp.zeros(info.action_size),
+        smoothing=SmoothingState(
+            adaptive_weight=jnp.asarray(hparams.adapt_init_weight, jnp.float32),
+            roughness_ema=schedules.ema_init(),
+        ),
+        hparams=hparams,
+        env_steps=jnp.int32(0),
+        critic_steps=jnp.int32(0),
+        actor_steps=jnp.int32(0),
+        key=key,
+    )
+    return warmup(setup, state, warmup_key)
+
+
+def warmup(setup: TrainSetup, state: TrainState, key: jax.Array) -> TrainState:
+    """`warmup_steps` uniformly random actions, as its own scan (no per-seed `lax.cond`)."""
+
+    def warmup_step(state: TrainState, key: jax.Array) -> tuple[TrainState, None]:
+        action = jax.random.uniform(key, (setup.info.action_size,), minval=-1.0, maxval=1.0)
+        return env_step(setup, state, action), None
+
+    keys = jax.random.split(key, setup.config.warmup_steps)
+    state, _ = jax.lax.scan(warmup_step, state, keys)
+    return state
+
+
+def sample_batch(setup: TrainSetup, state: TrainState, key: jax.Array) -> buffer.Transition:
+    """A batch normalised with the current statistics (raw data stays in the buffer)."""
+    config = setup.config
+    batch = buffer.sample(state.buffer, key, config.batch_size)
+    if config.normalize_obs:
+        rms, clip = state.normalizer.obs_rms, state.hparams.obs_clip
+        batch = batch._replace(
+            obs=normalization.normalize_obs(rms, batch.obs, clip),
+            next_obs=normalization.normalize_obs(rms, batch.next_obs, clip),
+        )
+    if config.normalize_reward:
+        reward = normalization.normalize_reward(
+            state.normalizer.return_rms, batch.reward, state.hparams.reward_clip
+        )
+        batch = batch._replace(reward=reward)
+    return batch
+
+
+def critic_update(
+    setup: TrainSetup, state: TrainState, batch: buffer.Transition, key: jax.Array
+) -> tuple[TrainState, jax.Array, jax.Array]:
+    """One Adam step on the twin-critic TD3 loss; returns (state, loss, mean Q)."""
+    (loss, q), grads = jax.value_and_grad(setup.losses.critic_loss, has_aux=True)(
+        state.critic_params,
+        state.target_actor_params,
+        state.target_critic_params,
+        batch,
+        state.hparams,
+        key,
+    )
+    updates, opt_state = setup.critic_optimizer.update(
+        grads, state.critic_opt_state, state.critic_params
+    )
+    state = state.replace(
+        critic_params=optax.apply_updates(state.critic_params, updates),
+        critic_opt_state=opt_state,
+        critic_steps=state.critic_steps + 1,
+    )
+    return state, loss, q
+
+
+def actor_update(
+    setup: TrainSetup,
+    state: TrainState,
+    batch: buffer.Transition,
+    weight: jax.Array,
+    key: jax.Array,
+) -> tuple[TrainState, jax.Array, ActorLossInfo]:
+    """One Adam step on the STD3 actor loss of eq. (6) with λ_s = `weight`, then the Polyak
+    updates of both targets (τ)."""
+    (loss, parts), grads = jax.value_and_grad(setup.losses.actor_loss, has_aux=True)(
+        state.actor_params, state.critic_params, batch, state.hparams, weight, key
+    )
+    updates, opt_state = setup.actor_optimizer.update(
+        grads, state.actor_opt_state, state.actor_params
+    )
+    actor_params = optax.apply_updates(state.actor_params, updates)
+    tau = state.hparams.tau
+    state = state.replace(
+        actor_params=actor_params,
+        actor_opt_state=opt_state,
+        target_actor_params=optax.incremental_update(actor_params, state.target_actor_params, tau),
+        target_critic_params=optax.incremental_update(
+            state.critic_params, state.target_critic_params, tau
+        ),
+        actor_steps=state.actor_steps + 1,
+    )
+    return state, loss, parts
+
+
+def collect_and_update_critic(
+    setup: TrainSetup, state: TrainState
+) -> tuple[TrainState, tuple[jax.Array, jax.Array]]:
+    """One env step with the behaviour policy, then one critic update."""
+    key, explore_key, sample_key, noise_key = jax.random.split(state.key, 4)
+    state, action = explore(setup, state.replace(key=key), explore_key)
+    state = env_step(setup, state, action)
+    batch = sample_batch(setup, state, sample_key)
+    state, loss, q = critic_update(setup, state, batch, noise_key)
+    return state, (loss, q)
+
+
+def training_step(setup: TrainSetup, state: TrainState) -> tuple[TrainState, StepMetrics]:
+    """`policy_delay` env steps and critic updates, then one actor and target update."""
+
+    def critic_only(state: TrainState, _) -> tuple[TrainState, tuple[jax.Array, jax.Array]]:
+        return collect_and_update_critic(setup, state)
+
+    state, (critic_losses, qs) = jax.lax.scan(
+        critic_only, state, None, length=setup.config.policy_delay
+    )
+    key, sample_key, spatial_key = jax.random.split(state.key, 3)
+    state = state.replace(key=key)
+    weight = smoothing_weight(state.hparams, state.smoothing, progress(setup, state))
+    batch = sample_batch(setup, state, sample_key)
+    state, actor_loss, parts = actor_update(setup, state, batch, weight, spatial_key)
+    return state, StepMetrics(
+        critic_loss=jnp.mean(critic_losses),
+        actor_loss=actor_loss,
+        q_value=jnp.mean(qs),
+        smoothness_penalty=parts.smoothness_penalty,
+        spatial_penalty=parts.spatial_penalty,
+        smoothing_weight=weight,
+        nonfinite=~(jnp.all(jnp.isfinite(critic_losses)) & jnp.isfinite(actor_loss)),
+    )
+
+
+def train_chunk(setup: TrainSetup, state: TrainState) -> tuple[TrainState, ChunkMetrics]:
+    """`eval_every` env steps: a scan of `eval_every / policy_delay` training steps."""
+    num_steps = setup.config.eval_every // setup.config.policy_delay
+    state, per_step = jax.lax.scan(
+        lambda state, _: training_step(setup, state), state, None, length=num_steps
+    )
+    return state, ChunkMetrics(
+        critic_loss=jnp.mean(per_step.critic_loss),
+        actor_loss=jnp.mean(per_step.actor_loss),
+        q_value=jnp.mean(per_step.q_value),
+        smoothness_penalty=jnp.mean(per_step.smoothness_penalty),
+        smoothing_weight=per_step.smoothing_weight[-1],
+        nonfinite=jnp.any(per_step.nonfinite),
+    )
+
+
+def deterministic_policy(setup: TrainSetup, state: TrainState) -> Callable[[jax.Array], jax.Array]:
+    """μ(s) of the run's current actor: raw observation → env-unit action."""
+
+    def policy(obs: jax.Array) -> jax.Array:
+        action = setup.actor.apply(state.actor_params, normalized_obs(setup, state, obs))
+        return env_units(setup, action)
+
+    return policy
+
+
+def evaluate(setup: TrainSetup, state: TrainState, key: jax.Array) -> EvalMetrics:
+    """E deterministic episodes of μ on separate envs: R̃, ρ̃ of eq. (7), s̃ and the FFT
+    score. Pure: the training state is not changed."""
+    info = setup.info
+    weights = roughness.env_weights(setup.config.roughness_norm, info.action_low, info.action_high)
+    run = make_episode_runner(
+        setup.env, deterministic_policy(setup, state), info.episode_length, weights
+    )
+    keys = jax.random.split(key, setup.config.eval_episodes)
+    episodes: EpisodeMetrics = jax.vmap(run)(keys)
+    weight = smoothing_weight(state.hparams, state.smoothing, progress(setup, state))
+    return EvalMetrics(
+        episode_return=jnp.mean(episodes.episode_return),
+        reward_per_step=jnp.mean(episodes.reward_per_step),
+        roughness=jnp.mean(episodes.roughness),  # ρ̃, eq. (7)
+        smoothness=jnp.mean(episodes.smoothness),
+        fft_smoothness=jnp.mean(episodes.fft_smoothness),
+        smoothing_weight=weight,
+        episode_returns=episodes.episode_return,
+        episode_roughness=episodes.roughness,
+        actions=episodes.actions[0],
+    )
+
+
+def adapt_smoothing(state: TrainState, rho_estimate: jax.Array) -> TrainState:
+    """The adaptive schedule's update λ_k → λ_{k+1} from ρ̃ (sec. 4.2), through the EMA of
+    ρ̃ (α = 1: the paper). Runs for every run; only the adaptive schedule reads λ_k."""
+    hp = state.hparams
+    ema = schedules.ema_update(state.smoothing.roughness_ema, rho_estimate, hp.roughness_ema)
+    next_weight = schedules.adaptive_step(
+        state.smoothing.adaptive_weight,
+        ema.value,
+        lam_min=hp.adapt_min_weight,
+        lam_max=hp.adapt_max_weight,
+        rho_min=hp.rho_min,
+        rho_max=hp.rho_max,
+        s_up=hp.s_up,
+        s_down=hp.s_down,
+    )
+    return state.replace(smoothing=SmoothingState(adaptive_weight=next_weight, roughness_ema=ema))
+
+
+def train_round(setup: TrainSetup, state: TrainState) -> tuple[TrainState, RoundMetrics]:
+    """One round of training: `train_chunk`, `evaluate` with a fresh key, `adapt_smoothing`."""
+    state, chunk_metrics = train_chunk(setup, state)
+    key, eval_key = jax.random.split(state.key)
+    eval_metrics = evaluate(setup, state, eval_key)
+    state = adapt_smoothing(state.replace(key=key), eval_metrics.roughness)
+    return state, RoundMetrics(train=chunk_metrics, eval=eval_metrics)
+
+
+def make_train(config: TrainConfig) -> Trainer:
     """Build the trainer for `config`.
 
     Args:
-      config: the run configuration (validated on construction).
-      with_smoothing: compile the STD3 regularisers (μ(s_{t+1}) in the actor loss). With
-        False the program is plain TD3 whatever the hyperparameters say; use it only when
-        every run is `td3` (as `experiment.run` does), to benchmark TD3 fairly.
+      config: the run configuration (validated on construction). Its static fields shape
+        the program; its traced fields are only defaults, each run's come from `hparams`.
 
     Returns:
-      `Trainer(init, train_chunk, evaluate)`:
-        - `init(key, hparams)` builds networks, optimisers and buffer and runs the
-          warm-up: its own scan of `warmup_steps` uniformly random actions;
-        - `train_chunk(state)` runs `eval_every` env steps, each with one critic update,
-          and an actor + target update every `policy_delay` steps (TD3);
-        - `evaluate(state)` runs `eval_episodes` deterministic episodes on separate envs
-          and updates the adaptive λ_k from the roughness estimate ρ̃, eq. (7).
+      `Trainer` of pure, vmappable functions:
+        - `init(key, hparams)`: networks, optimisers, buffer, then the warm-up scan of
+          `warmup_steps` uniformly random actions;
+        - `train_chunk(state)`: `eval_every` env steps, each with one critic update, and an
+          actor + target update every `policy_delay` steps (TD3);
+        - `evaluate(state, key)`: `eval_episodes` deterministic episodes, eq. (7); the
+          state is not changed;
+        - `adapt_smoothing(state, rho_estimate)`: the adaptive λ_k update;
+        - `train_round(state)`: chunk, evaluation and λ update, as training runs them.
     """
-    env, info = make_env(config)
-    train_env = FreshAutoResetWrapper(env)
-    action_low = jnp.asarray(info.action_low)
-    action_high = jnp.asarray(info.action_high)
-    actor = Actor(config.actor_hidden, info.action_size)
-    critic = TwinCritic(config.critic_hidden)
-    actor_opt = optax.adam(config.actor_lr)
-    critic_opt = optax.adam(config.critic_lr)
-    losses = make_losses(
-        actor,
-        critic,
-        jnp.asarray(agent_roughness_weights(config, info)),
-        with_next_action=with_smoothing,
-        with_spatial=config.spatial_weight > 0,
+    setup = make_setup(config)
+    return Trainer(
+        init=lambda key, hparams: init(setup, key, hparams),
+        train_chunk=lambda state: train_chunk(setup, state),
+        evaluate=lambda state, key: evaluate(setup, state, key),
+        adapt_smoothing=adapt_smoothing,
+        train_round=lambda state: train_round(setup, state),
     )
-    env_weights = env_roughness_weights(config, info)
-    penalty_weights = roughness.normalized_weights(action_low, action_high)
-
-    def to_env_units(action: jax.Array) -> jax.Array:
-        return networks.to_env_units(action, action_low, action_high)
-
-    def normalized_obs(state: TrainState, obs: jax.Array) -> jax.Array:
-        if not config.normalize_obs:
-            return obs
-        return normalization.normalize_obs(state.normalizer.obs_rms, obs, state.hparams.obs_clip)
-
-    def env_step(state: TrainState, action: jax.Array) -> TrainState:
-        """Step the training env with an agent-unit action and store the transition."""
-        hp = state.hparams
-        env_state = train_env.step(state.env_state, to_env_units(action))
-        done = env_state.done
-        truncated = env_state.info["truncation"]
-        reward = env_state.reward
-        if config.reward_penalty_weight > 0:
-            # r_S: normalized roughness of the executed pair, 0 at an episode's first step.
-            first = state.env_state.info["steps"] == 0
-            r_s = -roughness.immediate_roughness(
-                to_env_units(state.prev_action), to_env_units(action), penalty_weights
-            )
-            reward = reward + hp.reward_penalty_weight * jnp.where(first, 0.0, r_s)
-        final_obs = env_state.info["final_obs"]
-        transition = buffer.Transition(
-            obs=state.env_state.obs,
-            action=action,
-            reward=reward,
-            next_obs=final_obs,
-            terminated=done * (1.0 - truncated),
-            truncated=truncated,
-        )
-        normalizer = normalization.update(state.normalizer, final_obs, reward, done, hp.gamma)
-        return state.replace(
-            buffer=buffer.insert(state.buffer, transition),
-            normalizer=normalizer,
-            env_state=env_state,
-            exploration_state=jnp.where(done > 0, 0.0, state.exploration_state),
-            prev_action=action,
-            env_steps=state.env_steps + 1,
-        )
-
-    def explore(state: TrainState, key: jax.Array) -> tuple[TrainState, jax.Array]:
-        """Behaviour policy β(s) = clip(μ(s) + ε, −1, 1), ε Gaussian or Ornstein-Uhlenbeck."""
-        hp = state.hparams
-        mean = actor.apply(state.actor_params, normalized_obs(state, state.env_state.obs))
-        white = jax.random.normal(key, mean.shape)
-        if config.noise_type == "ou":
-            # SB3's OrnsteinUhlenbeckActionNoise with dt = 1e-2: x ← x − θ x dt + σ √dt ε.
-            dt = 1e-2
-            noise = state.exploration_state * (1.0 - hp.ou_theta * dt)
-            noise = noise + hp.exploration_noise * np.sqrt(dt) * white
-        else:
-            noise = hp.exploration_noise * white
-        state = state.replace(exploration_state=noise)
-        return state, jnp.clip(mean + noise, -1.0, 1.0)
-
-    def init(key: jax.Array, hparams: HyperParams) -> TrainState:
-        key, actor_key, critic_key, env_key, warmup_key = jax.random.split(key, 5)
-        obs = jnp.zeros((1, info.observation_size))
-        act = jnp.zeros((1, info.action_size))
-        actor_params = actor.init(actor_key, obs)
-        critic_params = critic.init(critic_key, obs, act)
-        state = TrainState(
-            actor_params=actor_params,
-            critic_params=critic_params,
-            target_actor_params=actor_params,
-            target_critic_params=critic_params,
-            actor_opt_state=actor_opt.init(actor_params),
-            critic_opt_state=critic_opt.init(critic_params),
-            buffer=buffer.init(config.buffer_size, info.observation_size, info.action_size),
-            normalizer=normalization.init(info.observation_size),
-            env_state=train_env.reset(env_key),
-            exploration_state=jnp.zeros(info.action_size),
-            prev_action=jnp.zeros(info.action_size),
-            smoothing=SmoothingState(
-                adaptive_weight=jnp.asarray(hparams.adapt_init_weight, jnp.float32),
-                roughness_ema=schedules.ema_init(),
-            ),
-            hparams=hparams,
-            env_steps=jnp.int32(0),
-            gradient_steps=jnp.int32(0),
-            key=key,
-        )
-
-        def warmup_step(state: TrainState, key: jax.Array) -> tuple[TrainState, None]:
-            action = jax.random.uniform(key, (info.action_size,), minval=-1.0, maxval=1.0)
-            return env_step(state, action), None
-
-        keys = jax.random.split(warmup_key, config.warmup_steps)
-        state, _ = jax.lax.scan(warmup_step, state, keys)
-        return state
-
-    def sample_batch(state: TrainState, key: jax.Array) -> buffer.Transition:
-        """A batch normalised with the current statistics (raw data stays in the buffer)."""
-        batch = buffer.sample(state.buffer, key, config.batch_size)
-        if config.normalize_obs:
-            rms, clip = state.normalizer.obs_rms, state.hparams.obs_clip
-            batch = batch._replace(
-                obs=normalization.normalize_obs(rms, batch.obs, clip),
-                next_obs=normalization.normalize_obs(rms, batch.next_obs, clip),
-            )
-        if config.normalize_reward:
-            reward = normalization.normalize_reward(
-                state.normalizer.return_rms, batch.reward, state.hparams.reward_clip
-            )
-            batch = batch._replace(reward=reward)
-        return batch
-
-    def critic_update(state: TrainState, batch: buffer.Transition, key: jax.Array):
-        (loss, q), grads = jax.value_and_grad(losses.critic_loss, has_aux=True)(
-            state.critic_params,
-            state.target_actor_params,
-            state.target_critic_params,
-            batch,
-            state.hparams,
-            key,
-        )
-        updates, opt_state = critic_opt.update(grads, state.critic_opt_state, state.critic_params)
-        state = state.replace(
-            critic_params=optax.apply_updates(state.critic_params, updates),
-            critic_opt_state=opt_state,
-            gradient_steps=state.gradient_steps + 1,
-        )
-        return state, loss, q
-
-    def actor_update(
-        state: TrainState, batch: buffer.Transition, weight: jax.Array, key: jax.Array
-    ):
-        (loss, parts), grads = jax.value_and_grad(losses.actor_loss, has_aux=True)(
-            state.actor_params, state.critic_params, batch, state.hparams, weight, key
-        )
-        updates, opt_state = actor_opt.update(grads, state.actor_opt_state, state.actor_params)
-        actor_params = optax.apply_updates(state.actor_params, updates)
-        tau = state.hparams.tau
-        return (
-            state.replace(
-                actor_params=actor_params,
-                actor_opt_state=opt_state,
-                target_actor_params=optax.incremental_update(
-                    actor_params, state.target_actor_params, tau
-                ),
-                target_critic_params=optax.incremental_update(
-                    state.critic_params, state.target_critic_params, tau
-                ),
-            ),
-            loss,
-            parts,
-        )
-
-    def collect_and_update_critic(state: TrainState) -> tuple[TrainState, tuple]:
-        key, explore_key, sample_key, noise_key = jax.random.split(state.key, 4)
-        state, action = explore(state.replace(key=key), explore_key)
-        state = env_step(state, action)
-        batch = sample_batch(state, sample_key)
-        state, loss, q = critic_update(state, batch, noise_key)
-        return state, (loss, q)
-
-    def training_step(state: TrainState, _) -> tuple[TrainState, tuple]:
-        """policy_delay env steps and critic updates, then one actor and target update."""
-
-        def critic_only(state, _):
-            return collect_and_update_critic(state)
-
-        state, (critic_losses, qs) = jax.lax.scan(
-            critic_only, state, None, length=config.policy_delay
-        )
-        key, sample_key, spatial_key = jax.random.split(state.key, 3)
-        state = state.replace(key=key)
-        progress = state.env_steps.astype(jnp.float32) / config.total_steps
-        weight = smoothing_weight(state.hparams, state.smoothing, progress)
-        batch = sample_batch(state, sample_key)
-        state, actor_loss, parts = actor_update(state, batch, weight, spatial_key)
-        metrics = (
-            jnp.mean(critic_losses),
-            actor_loss,
-            jnp.mean(qs),
-            parts.smoothness_penalty,
-            weight,
-            ~(jnp.all(jnp.isfinite(critic_losses)) & jnp.isfinite(actor_loss)),
-        )
-        return state, metrics
-
-    def train_chunk(state: TrainState) -> tuple[TrainState, ChunkMetrics]:
-        num_steps = config.eval_every // config.policy_delay
-        state, per_step = jax.lax.scan(training_step, state, None, length=num_steps)
-        critic_loss, actor_loss, q, penalty, weight, nonfinite = per_step
-        return state, ChunkMetrics(
-            critic_loss=jnp.mean(critic_loss),
-            actor_loss=jnp.mean(actor_loss),
-            q_value=jnp.mean(q),
-            smoothness_penalty=jnp.mean(penalty),
-            smoothing_weight=weight[-1],
-            nonfinite=jnp.any(nonfinite),
-        )
-
-    def evaluate(state: TrainState) -> tuple[TrainState, EvalMetrics]:
-        key, eval_key = jax.random.split(state.key)
-
-        def policy(obs: jax.Array) -> jax.Array:
-            return to_env_units(actor.apply(state.actor_params, normalized_obs(state, obs)))
-
-        run = make_episode_runner(env, policy, info.episode_length, env_weights)
-        episodes: EpisodeMetrics = jax.vmap(run)(jax.random.split(eval_key, config.eval_episodes))
-        rho_estimate = jnp.mean(episodes.roughness)  # ρ̃, eq. (7)
-        hp = state.hparams
-        progress = state.env_steps.astype(jnp.float32) / config.total_steps
-        weight = smoothing_weight(hp, state.smoothing, progress)
-        ema = schedules.ema_update(state.smoothing.roughness_ema, rho_estimate, hp.roughness_ema)
-        next_weight = schedules.adaptive_step(
-            state.smoothing.adaptive_weight,
-            ema.value,
-            lam_min=hp.adapt_min_weight,
-            lam_max=hp.adapt_max_weight,
-            rho_min=hp.rho_min,
-            rho_max=hp.rho_max,
-            s_up=hp.s_up,
-            s_down=hp.s_down,
-        )
-        state = state.replace(
-            key=key, smoothing=SmoothingState(adaptive_weight=next_weight, roughness_ema=ema)
-        )
-        return state, EvalMetrics(
-            episode_return=jnp.mean(episodes.episode_return),
-            reward_per_step=jnp.mean(episodes.reward_per_step),
-            roughness=rho_estimate,
-            smoothness=jnp.mean(episodes.smoothness),
-            fft_smoothness=jnp.mean(episodes.fft_smoothness),
-            smoothing_weight=weight,
-            episode_returns=episodes.episode_return,
-            episode_roughness=episodes.roughness,
-            actions=episodes.actions[0],
-        )
-
-    return Trainer(init=init, train_chunk=train_chunk, evaluate=evaluate)
 
 
 def make_train_fn(
-    config: TrainConfig, *, with_smoothing: bool = True
-) -> Callable[[jax.Array, HyperParams], tuple[TrainState, EvalMetrics]]:
-    """PureJaxRL-style `train(key, hparams) -> (final_state, evals)`: the whole run as one
-    pure function (init + scan over chunks of train + evaluate), so that
+    config: TrainConfig,
+) -> Callable[[jax.Array, HyperParams], tuple[TrainState, RoundMetrics]]:
+    """PureJaxRL-style `train(key, hparams) -> (final_state, metrics)`: the whole run as
+    one pure function (init, then a scan of `train_round`), so that
     `jax.jit(jax.vmap(train))(keys, stacked_hparams)` trains many runs in one program.
-    `evals` has a leading axis of `config.num_chunks` evaluations."""
-    trainer = make_train(config, with_smoothing=with_smoothing)
+    Every leaf of `metrics` has a leading axis of `config.num_chunks` rounds."""
+    setup = make_setup(config)
 
-    def train(key: jax.Array, hparams: HyperParams) -> tuple[TrainState, EvalMetrics]:
-        state = trainer.init(key, hparams)
-
-        def round_(state, _):
-            state, _ = trainer.train_chunk(state)
-            return trainer.evaluate(state)
-
-        return jax.lax.scan(round_, state, None, length=config.num_chunks)
+    def train(key: jax.Array, hparams: HyperParams) -> tuple[TrainState, RoundMetrics]:
+        state = init(setup, key, hparams)
+        return jax.lax.scan(
+            lambda state, _: train_round(setup, state), state, None, length=config.num_chunks
+        )
 
     return train

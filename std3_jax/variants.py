@@ -1,30 +1,47 @@
-"""The seven named TD3/STD3 variants and the traced `HyperParams` they resolve to.
+"""The seven named TD3/STD3 variants and the traced `HyperParams` of a run.
 
-A variant only picks traced values (which regulariser, which schedule, and the schedule's
-parameters), so any set of variants trains in one compiled, vmapped program.
+A variant is a `.replace` of the config's traced fields (which regulariser, which schedule),
+so any set of variants, and any sweep of the traced fields, trains in one compiled, vmapped
+program. `make_hyperparams` builds the traced leaves from the config field by field.
 """
 
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Sequence
+from typing import Any
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from std3_jax.config import TrainConfig
+from std3_jax.config import REGULARIZERS, SCHEDULES, TrainConfig, traced_field_names
+from std3_jax.errors import ConfigError
 
-SCHEDULE_FIXED, SCHEDULE_LINEAR, SCHEDULE_ADAPTIVE = 0, 1, 2
+# Integer codes of the string-valued traced fields (their index in the tuple).
+REGULARIZER_NONE, REGULARIZER_SUPERVISED, REGULARIZER_CONTRASTIVE = range(len(REGULARIZERS))
+SCHEDULE_FIXED, SCHEDULE_LINEAR, SCHEDULE_ADAPTIVE = range(len(SCHEDULES))
 
 
 @dataclasses.dataclass(frozen=True)
 class Variant:
-    """A named method: R_smooth kind ("none", "supervised", "contrastive") and schedule."""
+    """A named method: a `.replace` of the config's `regularizer` and `schedule`."""
 
     name: str
     regularizer: str
     schedule: str
+
+    def changes(self) -> dict[str, Any]:
+        """The config fields this variant sets. TD3 logs λ_s = 0 (it has no R_smooth)."""
+        changes: dict[str, Any] = {"regularizer": self.regularizer, "schedule": self.schedule}
+        if self.regularizer == "none":
+            changes["fix_weight"] = 0.0
+        return changes
+
+    def apply(self, config: TrainConfig) -> TrainConfig:
+        """`config` with this variant's fields set (and validated)."""
+        return config.replace(**self.changes())
 
 
 VARIANTS: dict[str, Variant] = {
@@ -42,26 +59,32 @@ VARIANTS: dict[str, Variant] = {
 
 
 def get_variant(name: str) -> Variant:
-    """The `Variant` called `name`; unknown names raise a ValueError listing the valid ones."""
+    """The `Variant` called `name`; unknown names raise a ConfigError listing the valid ones."""
     if name not in VARIANTS:
-        raise ValueError(f"unknown variant {name!r}; valid variants are: {', '.join(VARIANTS)}")
+        raise ConfigError(f"unknown variant {name!r}; valid variants are: {', '.join(VARIANTS)}")
     return VARIANTS[name]
 
 
-def parse_variants(spec: str | list[str] | tuple[str, ...]) -> tuple[Variant, ...]:
-    """'td3,std3_c_lin' (or a list of names) → Variants, checked and de-duplicated."""
+def parse_variants(spec: str | Sequence[str]) -> tuple[Variant, ...]:
+    """'td3,std3_c_lin' (or a list of names) → Variants, checked; a name given twice is an
+    error."""
     names = spec.split(",") if isinstance(spec, str) else list(spec)
     names = [n.strip() for n in names if n.strip()]
     if not names:
-        raise ValueError(f"no variant given; valid variants are: {', '.join(VARIANTS)}")
-    if len(set(names)) != len(names):
-        raise ValueError(f"variant listed twice in {names}")
+        raise ConfigError(f"no variant given; valid variants are: {', '.join(VARIANTS)}")
+    twice = sorted({n for n in names if names.count(n) > 1})
+    if twice:
+        raise ConfigError(f"variant {twice[0]!r} is listed twice in {','.join(names)}")
     return tuple(get_variant(n) for n in names)
 
 
 @struct.dataclass
 class HyperParams:
-    """Traced hyperparameters of one run; stack them to vmap over runs."""
+    """Traced hyperparameters of one run; stack them to vmap over runs.
+
+    Its fields are exactly the traced fields of `TrainConfig`, in the same order
+    (`make_hyperparams` checks this); string fields are their integer codes.
+    """
 
     gamma: jax.Array
     tau: jax.Array
@@ -71,10 +94,9 @@ class HyperParams:
     target_noise_clip: jax.Array
     obs_clip: jax.Array
     reward_clip: jax.Array
-    supervised: jax.Array  # 1.0 selects R_smooth = E[ρ(a_t, μ(s_{t+1}))]
-    contrastive: jax.Array  # 1.0 selects R_smooth = E[ρ(μ(s_t), μ(s_{t+1}))]
-    schedule_kind: jax.Array  # SCHEDULE_FIXED / _LINEAR / _ADAPTIVE
-    fixed_weight: jax.Array
+    regularizer: jax.Array  # REGULARIZER_NONE / _SUPERVISED / _CONTRASTIVE
+    schedule: jax.Array  # SCHEDULE_FIXED / _LINEAR / _ADAPTIVE
+    fix_weight: jax.Array
     f_p1: jax.Array
     lin_max_weight: jax.Array
     adapt_init_weight: jax.Array
@@ -90,52 +112,38 @@ class HyperParams:
     reward_penalty_weight: jax.Array
 
 
-def make_hyperparams(config: TrainConfig, variant: Variant | str) -> HyperParams:
-    """Resolve `variant` against `config` into one run's traced hyperparameters."""
-    if isinstance(variant, str):
-        variant = get_variant(variant)
-    f32 = lambda x: jnp.asarray(x, jnp.float32)  # noqa: E731
-    kind = {"fixed": SCHEDULE_FIXED, "linear": SCHEDULE_LINEAR, "adaptive": SCHEDULE_ADAPTIVE}
-    is_td3 = variant.regularizer == "none"
-    return HyperParams(
-        gamma=f32(config.gamma),
-        tau=f32(config.tau),
-        exploration_noise=f32(config.exploration_noise),
-        ou_theta=f32(config.ou_theta),
-        target_noise=f32(config.target_noise),
-        target_noise_clip=f32(config.target_noise_clip),
-        obs_clip=f32(config.obs_clip),
-        reward_clip=f32(config.reward_clip),
-        supervised=f32(variant.regularizer == "supervised"),
-        contrastive=f32(variant.regularizer == "contrastive"),
-        schedule_kind=jnp.int32(kind[variant.schedule]),
-        fixed_weight=f32(0.0 if is_td3 else config.smoothing_weight),
-        f_p1=f32(config.f_p1),
-        lin_max_weight=f32(config.lin_max_weight),
-        adapt_init_weight=f32(config.adapt_init_weight),
-        adapt_min_weight=f32(config.adapt_min_weight),
-        adapt_max_weight=f32(config.adapt_max_weight),
-        rho_min=f32(config.rho_min),
-        rho_max=f32(config.rho_max),
-        s_up=f32(config.s_up),
-        s_down=f32(config.s_down),
-        roughness_ema=f32(config.roughness_ema),
-        spatial_weight=f32(config.spatial_weight),
-        spatial_sigma=f32(config.spatial_sigma),
-        reward_penalty_weight=f32(config.reward_penalty_weight),
+_CODES = {"regularizer": REGULARIZERS, "schedule": SCHEDULES}
+_NAMES = tuple(f.name for f in dataclasses.fields(HyperParams))
+if traced_field_names() != _NAMES:  # a field added to one and not the other
+    raise ImportError(
+        f"HyperParams fields {_NAMES} differ from TrainConfig's traced fields "
+        f"{traced_field_names()}"
     )
 
 
-def stack(hyperparams: list[HyperParams]) -> HyperParams:
+def _leaf(name: str, value: Any) -> jax.Array:
+    if name in _CODES:
+        return jnp.int32(_CODES[name].index(value))
+    return jnp.asarray(value, jnp.float32)
+
+
+def make_hyperparams(config: TrainConfig, variant: Variant | str | None = None) -> HyperParams:
+    """The traced hyperparameters of `config` (after applying `variant`, if given)."""
+    if variant is not None:
+        config = (get_variant(variant) if isinstance(variant, str) else variant).apply(config)
+    return HyperParams(**{name: _leaf(name, getattr(config, name)) for name in _NAMES})
+
+
+def stack(hyperparams: Sequence[HyperParams]) -> HyperParams:
     """Stack per-run hyperparameters along a new leading run axis."""
     return jax.tree.map(lambda *xs: jnp.stack(xs), *hyperparams)
 
 
-def needs_next_action(variants: tuple[Variant, ...]) -> bool:
-    """Whether any variant needs μ(s_{t+1}) in its actor loss (static)."""
+def uses_smoothing(variants: Sequence[Variant]) -> bool:
+    """Whether any variant has a regulariser (so `use_smoothing` must be on)."""
     return any(v.regularizer != "none" for v in variants)
 
 
 def as_numpy(hp: HyperParams) -> dict[str, np.ndarray]:
     """Plain numpy dict of the hyperparameters (for logs)."""
-    return {f.name: np.asarray(getattr(hp, f.name)) for f in dataclasses.fields(hp)}
+    return {name: np.asarray(getattr(hp, name)) for name in _NAMES}

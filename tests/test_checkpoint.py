@@ -1,14 +1,18 @@
-"""Checkpoints: state pytrees round-trip through orbax, zero-size leaves included."""
+"""Checkpoints: state pytrees round-trip through orbax as host arrays, zero-size leaves and
+the fingerprint included; unreadable ones are moved aside."""
 
 import os
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 from flax import struct
 
-from std3_jax import checkpoint, experiment
+from std3_jax import experiment
 from std3_jax.config import TrainConfig
+from std3_jax.errors import RunDirError
+from std3_jax.rundir import CheckpointStore
 
 
 @struct.dataclass
@@ -18,20 +22,54 @@ class _State:
     nested: dict
 
 
-def test_zero_size_leaves_round_trip(tmp_path):
-    state = _State(
-        weights=jnp.arange(6.0).reshape(2, 3),
+def _state(offset: float = 0.0) -> _State:
+    return _State(
+        weights=jnp.arange(6.0).reshape(2, 3) + offset,
         activations=jnp.zeros((2, 0), jnp.float32),
         nested={"count": jnp.array([3, 4], jnp.int32), "empty": jnp.zeros((0, 5), jnp.int32)},
     )
-    manager = checkpoint.make_manager(str(tmp_path / "ckpt"))
-    checkpoint.save(manager, 1, state)
-    step, restored = checkpoint.restore_latest(manager, jax.eval_shape(lambda: state))
+
+
+def _store(tmp_path) -> CheckpointStore:
+    return CheckpointStore(str(tmp_path / "ckpt"), str(tmp_path / "corrupt"))
+
+
+def test_zero_size_leaves_round_trip_as_host_arrays(tmp_path):
+    state = _state()
+    store = _store(tmp_path)
+    store.save(1, state, "abc")
+    step, restored = store.restore_latest(jax.eval_shape(lambda: state), "abc")
     assert step == 1
     assert jax.tree.structure(restored) == jax.tree.structure(state)
     for got, want in zip(jax.tree.leaves(restored), jax.tree.leaves(state)):
+        assert isinstance(got, np.ndarray)  # no device placement: any device count reads it
         assert got.shape == want.shape and got.dtype == want.dtype
         np.testing.assert_array_equal(got, want)
+
+
+def test_a_checkpoint_of_another_config_is_refused(tmp_path):
+    store = _store(tmp_path)
+    store.save(1, _state(), "abc")
+    with pytest.raises(RunDirError, match="belongs to another config"):
+        store.restore_latest(jax.eval_shape(_state), "xyz")
+
+
+def test_a_truncated_newest_checkpoint_is_moved_aside(tmp_path):
+    store = _store(tmp_path)
+    store.save(1, _state(0.0), "abc")
+    store.save(2, _state(1.0), "abc")
+    newest = tmp_path / "ckpt" / "2"
+    for root, _, files in os.walk(newest):  # truncate every data file of checkpoint 2
+        for name in files:
+            with open(os.path.join(root, name), "r+b") as f:
+                f.truncate(max(0, os.path.getsize(os.path.join(root, name)) // 3))
+    step, restored = store.restore_latest(jax.eval_shape(_state), "abc")
+    assert step == 1
+    np.testing.assert_array_equal(restored.weights, np.arange(6.0).reshape(2, 3))
+    assert store.steps() == [1]
+    assert len(os.listdir(tmp_path / "corrupt")) == 1  # moved, not left in the way
+    store.save(2, _state(2.0), "abc")  # the step can be written again
+    assert store.restore_latest(jax.eval_shape(_state), "abc")[0] == 2
 
 
 def test_mjx_env_run_checkpoints_and_resumes(tmp_path):
@@ -50,11 +88,12 @@ def test_mjx_env_run_checkpoints_and_resumes(tmp_path):
         buffer_size=200,
         actor_hidden=(16,),
         critic_hidden=(16,),
+        use_smoothing=False,
     )
     out = str(tmp_path / "run")
     experiment.run(config, "td3", 1, out, progress=False, make_plots=False, max_chunks=1)
     first = experiment.read_metrics(os.path.join(out, "metrics.csv"))
-    experiment.run(config, "td3", 1, out, resume=True, progress=False, make_plots=False)
+    experiment.run(resume=True, out_dir=out, progress=False, make_plots=False)
     rows = experiment.read_metrics(os.path.join(out, "metrics.csv"))
     assert [r["step"] for r in rows] == [130, 160]
     assert rows[0] == first[0]

@@ -21,7 +21,7 @@ from std3_jax.trainer import make_env
         (["--set", "s_down=2"], "s_down"),
         (["--set", "rho_min=0.2", "--set", "rho_max=0.1"], "rho_min <= rho_max"),
         (["--set", "gamma=1.5"], "gamma must be in [0.0, 1.0]"),
-        (["--set", "warmup_steps=-1"], "warmup_steps must be in [1, total_steps)"),
+        (["--set", "warmup_steps=-1"], "warmup_steps must be in [1, "),
         (["--set", "no_such_field=1"], "unknown config field 'no_such_field'"),
         (["--eval-every", "7000"], "must be a multiple of eval_every"),
         (

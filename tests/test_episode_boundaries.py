@@ -45,7 +45,7 @@ def test_evaluation_counts_only_up_to_the_first_termination():
         envs.EnvSpec("counter_env:CounterEnv", 10, (("terminate_at", 3), ("nan_after_done", True))),
     )
     trainer, state = _tiny_trainer_state("counter_nan", warmup_steps=10, eval_episodes=3)
-    _, evals = jax.jit(trainer.evaluate)(state)
+    evals = jax.jit(trainer.evaluate)(state, jax.random.PRNGKey(1))
     # 10-step scan, termination at step 3, NaN rewards and observations afterwards.
     np.testing.assert_array_equal(evals.episode_returns, 3.0)
     np.testing.assert_allclose(evals.reward_per_step, 1.0)

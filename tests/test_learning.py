@@ -16,6 +16,7 @@ SMALL_TD3 = TrainConfig(
     actor_hidden=(64, 64),
     critic_hidden=(64, 64),
     normalize_reward=True,
+    use_smoothing=False,  # plain TD3: the regulariser is not compiled
 )
 
 

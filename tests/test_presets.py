@@ -4,7 +4,6 @@ import pytest
 
 import envs
 from std3_jax import presets
-from std3_jax.config import TrainConfig
 
 # SPEC §2 (the paper's Tables 1, 3, 4): steps, γ, buffer, noise (type, σ), (ρ_m, ρ_M).
 PAPER_TABLE = {
@@ -25,7 +24,7 @@ def test_paper_preset_is_the_spec_table(env: str) -> None:
     assert (config.total_steps, config.gamma, config.buffer_size) == (steps, gamma, buffer)
     assert (config.noise_type, config.exploration_noise) == (noise_type, sigma)
     assert (config.rho_min, config.rho_max) == (rho_min, rho_max)
-    assert config.smoothing_weight == 0.2  # λ of fix
+    assert config.fix_weight == 0.2  # λ of fix
     assert (config.f_p1, config.lin_max_weight) == (0.6, 0.4)
     assert (config.adapt_init_weight, config.adapt_min_weight, config.adapt_max_weight) == (
         1e-4,
@@ -40,11 +39,11 @@ def test_paper_preset_is_the_spec_table(env: str) -> None:
 @pytest.mark.parametrize("env", envs.registered_names())
 def test_quick_preset_is_a_smaller_valid_budget(env: str) -> None:
     quick, paper = presets.preset(env, "quick"), presets.preset(env, "paper")
-    assert isinstance(quick, TrainConfig)  # constructed, so validated
+    assert quick.warmup_steps + quick.num_chunks * quick.eval_every == quick.total_steps
     assert quick.total_steps < paper.total_steps
     assert quick.num_chunks >= 1
     # Only the budget differs: the method's hyperparameters are the paper's.
-    same = ("gamma", "buffer_size", "noise_type", "smoothing_weight", "f_p1", "rho_min")
+    same = ("gamma", "buffer_size", "noise_type", "fix_weight", "f_p1", "rho_min")
     assert all(getattr(quick, k) == getattr(paper, k) for k in same)
 
 

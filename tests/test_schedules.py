@@ -69,7 +69,7 @@ def test_fixed_validation():
     "kwargs, message",
     [
         (dict(lam_min=0.5, lam_max=0.1), "lam_min <= lam_max"),
-        (dict(lam_min=-1.0), "0 <= lam_min"),
+        (dict(lam_min=-1.0), "lam_min must be >= 0"),
         (dict(rho_min=0.2, rho_max=0.1), "rho_min <= rho_max"),
         (dict(s_up=1.0), "s_up"),
         (dict(s_down=1.0), "s_down"),

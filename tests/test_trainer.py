@@ -1,4 +1,6 @@
-"""The trainer: shapes, one trace per chunk, vmapped = alone bit for bit, TD3 ≡ STD3 at λ = 0."""
+"""The trainer: shapes, one compile for variants and λ values, vmapped = alone bit for bit,
+TD3 ≡ STD3 at λ = 0, pure evaluation, the adaptive-λ wiring, make_train_fn = the host loop,
+resume and extension bit for bit."""
 
 import json
 import os
@@ -9,10 +11,10 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from std3_jax import experiment, load_policy
+from std3_jax import experiment, load_policy, schedules, trainer
 from std3_jax.config import TrainConfig
-from std3_jax.trainer import make_train
-from std3_jax.variants import make_hyperparams, stack
+from std3_jax.trainer import make_train, make_train_fn
+from std3_jax.variants import SCHEDULE_ADAPTIVE, make_hyperparams, stack
 
 TINY = TrainConfig(
     env="pendulum",
@@ -27,55 +29,118 @@ TINY = TrainConfig(
 )
 
 
-def test_shapes_and_trace_count():
-    trainer = make_train(TINY)
-    traces = {"chunk": 0}
+def _leaves(tree, i):
+    return jax.tree.leaves(jax.tree.map(lambda x: x[i], tree))
 
-    def counted_chunk(state):
-        traces["chunk"] += 1
-        return trainer.train_chunk(state)
 
-    hps = stack([make_hyperparams(TINY, v) for v in ("td3", "std3_s_fix", "std3_c_adapt")])
-    keys = jax.random.split(jax.random.PRNGKey(0), 3)
-    state = jax.jit(jax.vmap(trainer.init))(keys, hps)
-    chunk = jax.jit(jax.vmap(counted_chunk))
+def test_shapes_and_one_trace_for_variants_and_weights():
+    train = make_train(TINY)
+    traces = {"round": 0}
+
+    def counted_round(state):
+        traces["round"] += 1
+        return train.train_round(state)
+
+    # Three variants and three λ values of one variant: six runs, one program.
+    hps = [make_hyperparams(TINY, v) for v in ("td3", "std3_s_fix", "std3_c_adapt")]
+    hps += [make_hyperparams(TINY.replace(fix_weight=w), "std3_c_fix") for w in (0.1, 0.5, 2.0)]
+    keys = jax.random.split(jax.random.PRNGKey(0), 6)
+    state = jax.jit(jax.vmap(train.init))(keys, stack(hps))
+    round_fn = jax.jit(jax.vmap(counted_round))
     for _ in range(2):
-        state, metrics = chunk(state)
-    assert traces["chunk"] == 1  # three variants, two chunks: one trace, one compile
-    chex.assert_shape(metrics.critic_loss, (3,))
-    assert int(state.env_steps[0]) == 700 and int(state.gradient_steps[0]) == 200
-    state, evals = jax.jit(jax.vmap(trainer.evaluate))(state)
-    chex.assert_shape(evals.episode_returns, (3, 2))
-    chex.assert_shape(evals.actions, (3, 200, 1))
+        state, metrics = round_fn(state)
+    assert traces["round"] == 1  # six runs, two rounds: one trace, one compile
+    chex.assert_shape(metrics.train.critic_loss, (6,))
+    assert int(state.env_steps[0]) == 700
+    assert int(state.critic_steps[0]) == 200 and int(state.actor_steps[0]) == 100
+    evals = metrics.eval
+    chex.assert_shape(evals.episode_returns, (6, 2))
+    chex.assert_shape(evals.actions, (6, 200, 1))
     assert np.all(np.abs(evals.actions) <= 2.0)  # env units: pendulum torque in [-2, 2]
     assert np.all(np.isfinite(evals.episode_return))
+    # Each run logs its own λ_s: td3 0, s_fix the config's 0.2, the swept c_fix weights.
+    weights = np.asarray(metrics.train.smoothing_weight)
+    np.testing.assert_allclose(weights[[0, 1, 3, 4, 5]], [0, 0.2, 0.1, 0.5, 2], rtol=1e-6)
 
 
 def test_std3_with_zero_weight_equals_td3():
-    trainer = make_train(TINY)
+    train = make_train(TINY)
     td3 = make_hyperparams(TINY, "td3")
-    c_fix = make_hyperparams(TINY.replace(smoothing_weight=0.0), "std3_c_fix")
-    s_fix = make_hyperparams(TINY.replace(smoothing_weight=0.2), "std3_s_fix")
+    c_fix = make_hyperparams(TINY.replace(fix_weight=0.0), "std3_c_fix")
+    s_fix = make_hyperparams(TINY.replace(fix_weight=0.2), "std3_s_fix")
     keys = jnp.stack([jax.random.PRNGKey(3)] * 3)
-    state = jax.jit(jax.vmap(trainer.init))(keys, stack([td3, c_fix, s_fix]))
-    state, _ = jax.jit(jax.vmap(trainer.train_chunk))(state)
-    for a, b, c in zip(
-        *(jax.tree.leaves(jax.tree.map(lambda x, i=i: x[i], state.actor_params)) for i in range(3))
-    ):
+    state = jax.jit(jax.vmap(train.init))(keys, stack([td3, c_fix, s_fix]))
+    state, _ = jax.jit(jax.vmap(train.train_chunk))(state)
+    for a, b, c in zip(*(_leaves(state.actor_params, i) for i in range(3))):
         np.testing.assert_array_equal(a, b)  # λ = 0: exactly TD3
         assert not np.array_equal(a, c)  # λ > 0 changes the actor
 
 
-def _run(tmp_path, name, variants, seeds):
-    out = os.path.join(tmp_path, name)
-    experiment.run(TINY, variants, seeds, out, progress=False, make_plots=False)
+def test_evaluate_leaves_the_training_state_untouched():
+    train = make_train(TINY)
+    state = jax.jit(train.init)(jax.random.PRNGKey(0), make_hyperparams(TINY, "std3_c_adapt"))
+    before = jax.tree.map(np.asarray, state)
+    evals = jax.jit(train.evaluate)(state, jax.random.PRNGKey(7))
+    again = jax.jit(train.evaluate)(state, jax.random.PRNGKey(7))
+    for a, b in zip(jax.tree.leaves(before), jax.tree.leaves(state)):
+        np.testing.assert_array_equal(a, b)
+    np.testing.assert_array_equal(evals.episode_returns, again.episode_returns)
+    other = jax.jit(train.evaluate)(state, jax.random.PRNGKey(8))
+    assert not np.array_equal(evals.episode_returns, other.episode_returns)  # key is used
+
+
+@pytest.mark.parametrize(
+    "rho_min, rho_max, factor", [(1e3, 2e3, 0.5), (0.0, 1e-9, 2.0), (0.0, 1e3, 1.0)]
+)
+def test_adaptive_weight_follows_the_roughness_estimate(rho_min, rho_max, factor):
+    """Rough policy above ρ_M: λ doubles; below ρ_m: halves; inside the band: stays."""
+    config = TINY.replace(rho_min=rho_min, rho_max=rho_max, adapt_init_weight=0.01)
+    train = make_train(config)
+    state = jax.jit(train.init)(jax.random.PRNGKey(0), make_hyperparams(config, "std3_c_adapt"))
+    assert int(state.hparams.schedule) == SCHEDULE_ADAPTIVE
+    state, metrics = jax.jit(train.train_round)(state)
+    np.testing.assert_allclose(state.smoothing.adaptive_weight, 0.01 * factor, rtol=1e-6)
+    np.testing.assert_allclose(metrics.eval.smoothing_weight, 0.01)  # λ_k in force before
+    expected = schedules.adaptive_step(
+        0.01, metrics.eval.roughness, lam_min=1e-6, lam_max=1.0, rho_min=rho_min,
+        rho_max=rho_max,
+    )  # fmt: skip
+    np.testing.assert_array_equal(state.smoothing.adaptive_weight, expected)
+    # The next chunk's actor updates use the new λ_k.
+    _, chunk = jax.jit(train.train_chunk)(state)
+    np.testing.assert_allclose(chunk.smoothing_weight, 0.01 * factor, rtol=1e-6)
+
+
+def test_make_train_fn_equals_the_host_loop(tmp_path):
+    out = str(tmp_path / "loop")
+    experiment.run(TINY, "std3_c_adapt", 2, out, progress=False, make_plots=False)
     rows = experiment.read_metrics(os.path.join(out, "metrics.csv"))
-    return out, rows
+    train = jax.jit(jax.vmap(make_train_fn(TINY)))
+    hparams = stack([make_hyperparams(TINY, "std3_c_adapt")] * 2)
+    keys = jnp.stack([jax.random.PRNGKey(s) for s in (0, 1)])
+    final, metrics = train(keys, hparams)
+    for seed in (0, 1):
+        mine = [r for r in rows if r["seed"] == seed]
+        np.testing.assert_allclose(
+            [r["eval_return"] for r in mine], metrics.eval.episode_return[seed], rtol=1e-5
+        )
+        np.testing.assert_allclose(
+            [r["eval_roughness"] for r in mine], metrics.eval.roughness[seed], rtol=1e-4
+        )
+        np.testing.assert_allclose(
+            [r["smoothing_weight"] for r in mine], metrics.eval.smoothing_weight[seed], rtol=1e-6
+        )
+    np.testing.assert_array_equal(final.env_steps, [700, 700])
+
+
+def _run(tmp_path, name, variants, seeds, config=TINY):
+    out = os.path.join(tmp_path, name)
+    experiment.run(config, variants, seeds, out, progress=False, make_plots=False)
+    return out, experiment.read_metrics(os.path.join(out, "metrics.csv"))
 
 
 def test_run_alone_equals_run_in_vmapped_set(tmp_path):
-    # All experiment tests here share one program shape (two runs with the regulariser),
-    # so they compile once. A run alone is padded to a run axis of two.
+    # A run alone is padded to a run axis of two per device, like the two-seed set.
     alone_dir, alone = _run(tmp_path, "alone", "std3_c_lin", 1)
     set_dir, together = _run(tmp_path, "set", "std3_c_lin", 2)
     mine = [r for r in together if r["variant"] == "std3_c_lin" and r["seed"] == 0]
@@ -105,20 +170,13 @@ def test_outputs_and_policy(tmp_path):
     assert os.path.isdir(os.path.join(out, "checkpoints"))
     with open(os.path.join(out, "metrics.csv")) as f:
         header = f.readline().strip().split(",")
-    assert header[:8] == [
-        "step",
-        "variant",
-        "seed",
-        "eval_return",
-        "eval_reward_per_step",
-        "eval_roughness",
-        "eval_smoothness",
-        "smoothing_weight",
-    ]
-    assert set(result["variants"]) == {"td3", "std3_c_fix"}
-    assert result["variants"]["td3"]["return_change_pct"] == 0.0
+    assert header[:8] == list(experiment.METRIC_COLUMNS[:8])
+    td3, c_fix = result["variants"]["td3"], result["variants"]["std3_c_fix"]
+    expected = 100 * (c_fix["roughness_mean"] - td3["roughness_mean"]) / td3["roughness_mean"]
+    assert c_fix["roughness_change_pct"] == pytest.approx(expected)
     with open(os.path.join(out, "config.json")) as f:
-        assert json.load(f)["config"]["total_steps"] == TINY.total_steps
+        meta = json.load(f)
+    assert meta["schema_version"] == 1 and meta["config"]["total_steps"] == TINY.total_steps
     policy = jax.jit(load_policy(out, "std3_c_fix", 0))
     actions = policy(jnp.ones((7, 3)))
     chex.assert_shape(actions, (7, 1))
@@ -129,12 +187,51 @@ def test_outputs_and_policy(tmp_path):
 
 def test_resume_continues_from_checkpoint(tmp_path):
     out = os.path.join(tmp_path, "resume")
-    full_dir = os.path.join(tmp_path, "uninterrupted")
-    experiment.run(TINY, "std3_c_lin", 1, full_dir, progress=False, make_plots=False)
+    _, full = _run(tmp_path, "uninterrupted", "std3_c_lin", 1)
     experiment.run(TINY, "std3_c_lin", 1, out, progress=False, make_plots=False, max_chunks=1)
     assert len(experiment.read_metrics(os.path.join(out, "metrics.csv"))) == 1
-    experiment.run(TINY, "std3_c_lin", 1, out, resume=True, progress=False, make_plots=False)
-    a = experiment.read_metrics(os.path.join(out, "metrics.csv"))
-    b = experiment.read_metrics(os.path.join(full_dir, "metrics.csv"))
-    assert [r["step"] for r in a] == [600, 700]
-    assert a == b  # resuming reproduces the uninterrupted run bit for bit
+    experiment.run(resume=True, out_dir=out, progress=False, make_plots=False)
+    resumed = experiment.read_metrics(os.path.join(out, "metrics.csv"))
+    assert [r["step"] for r in resumed] == [600, 700]
+    assert resumed == full  # resuming reproduces the uninterrupted run bit for bit
+
+
+def test_extending_a_finished_run_equals_training_to_the_new_total(tmp_path):
+    """td3, fix and adapt do not depend on total_steps, so 700 then +200 = 900 at once."""
+    variants = "td3,std3_s_fix,std3_c_adapt"
+    _, straight = _run(tmp_path, "straight", variants, 1, TINY.replace(total_steps=900))
+    out, _ = _run(tmp_path, "extended", variants, 1)
+    experiment.run(resume=True, out_dir=out, total_steps=900, progress=False, make_plots=False)
+    extended = experiment.read_metrics(os.path.join(out, "metrics.csv"))
+    assert [r["step"] for r in extended if r["variant"] == "td3"] == [600, 700, 800, 900]
+    assert extended == straight
+    with open(os.path.join(out, "config.json")) as f:
+        assert json.load(f)["config"]["total_steps"] == 900
+    with open(os.path.join(out, "summary.json")) as f:
+        assert json.load(f)["protocol"]["total_steps"] == 900
+
+
+def test_trainer_functions_are_module_level_and_pure():
+    setup = trainer.make_setup(TINY)
+    state = jax.jit(lambda k, h: trainer.init(setup, k, h))(
+        jax.random.PRNGKey(0), make_hyperparams(TINY, "std3_s_fix")
+    )
+    batch = trainer.sample_batch(setup, state, jax.random.PRNGKey(1))
+    chex.assert_shape(batch.obs, (TINY.batch_size, 3))
+    assert np.all(np.abs(batch.obs) <= TINY.obs_clip)  # normalised and clipped
+    new_state, loss, q = trainer.critic_update(setup, state, batch, jax.random.PRNGKey(2))
+    assert int(new_state.critic_steps) == 1 and np.isfinite(loss) and np.isfinite(q)
+    weight = jnp.float32(0.2)
+    new_state, loss, parts = trainer.actor_update(
+        setup, state, batch, weight, jax.random.PRNGKey(3)
+    )
+    assert int(new_state.actor_steps) == 1
+    np.testing.assert_allclose(loss, -parts.q_value + 0.2 * parts.smoothness_penalty, rtol=1e-5)
+    # Polyak: θ' ← τ θ + (1 − τ) θ' for the actor target.
+    leaf = lambda tree: jax.tree.leaves(tree)[0]  # noqa: E731
+    np.testing.assert_allclose(
+        leaf(new_state.target_actor_params),
+        TINY.tau * leaf(new_state.actor_params) + (1 - TINY.tau) * leaf(state.target_actor_params),
+        rtol=1e-5,
+        atol=1e-7,
+    )

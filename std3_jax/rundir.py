@@ -1,0 +1,395 @@
+"""A run directory: the one place that writes and reads a run's files.
+
+    DIR/config.json          RunSpec: schema version, config, variants × seeds, env facts
+    DIR/metrics.csv          one row per (evaluation, variant, seed)
+    DIR/summary.json         the paper's summary protocol (sec. 5)
+    DIR/policy/              final actor parameters and observation statistics (orbax)
+    DIR/checkpoints/N/       TrainState after N chunks + its RunSpec fingerprint (orbax)
+    DIR/corrupt_checkpoints/ unreadable checkpoints, moved out of the way on resume
+    DIR/*.png                plots
+
+Arrays are saved as host numpy arrays with the padding runs removed, so they carry no device
+placement: any process, with any device count, reads them back and places them itself.
+Every small file is written atomically (a temporary file, then a rename).
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import hashlib
+import io
+import json
+import logging
+import os
+import shutil
+import time
+from collections.abc import Sequence
+from typing import Any
+
+import jax
+import numpy as np
+import orbax.checkpoint as ocp
+
+from std3_jax.config import RENAMED, TrainConfig, from_dict, to_dict
+from std3_jax.errors import ConfigError, RunDirError
+from std3_jax.variants import Variant, parse_variants
+
+# orbax logs every save at INFO/WARNING through absl; the progress bar says enough.
+logging.getLogger("absl").setLevel(logging.ERROR)
+log = logging.getLogger(__name__)
+
+SCHEMA_VERSION = 1
+CONFIG_FILE = "config.json"
+METRICS_FILE = "metrics.csv"
+SUMMARY_FILE = "summary.json"
+POLICY_DIR = "policy"
+CHECKPOINT_DIR = "checkpoints"
+CORRUPT_DIR = "corrupt_checkpoints"
+PLOT_FILES = ("learning_curves.png", "roughness.png", "smoothing_weight.png", "actions.png")
+RUN_FILES = (CONFIG_FILE, METRICS_FILE, SUMMARY_FILE, POLICY_DIR, CHECKPOINT_DIR, CORRUPT_DIR)
+RUN_FILES += PLOT_FILES
+
+METRIC_COLUMNS = (
+    "step",
+    "variant",
+    "seed",
+    "eval_return",
+    "eval_reward_per_step",
+    "eval_roughness",
+    "eval_smoothness",
+    "smoothing_weight",  # λ_s in force during the chunk just evaluated
+    "eval_fft_smoothness",
+    "critic_loss",
+    "actor_loss",
+)
+_INT_COLUMNS = ("step", "seed")
+_STR_COLUMNS = ("variant",)
+
+
+@dataclasses.dataclass(frozen=True)
+class RunSpec:
+    """What a run directory trains: a base config, its variants × seeds, the env's facts.
+
+    Run i of the run axis is `runs[i]`; its config is `run_config(i)`, the base config with
+    its variant applied. All runs share the base config's static fields.
+    """
+
+    config: TrainConfig
+    variants: tuple[Variant, ...]
+    seeds: tuple[int, ...]
+    env: dict[str, Any]  # backend, observation_size, action_low/high, episode_length
+
+    @property
+    def runs(self) -> list[tuple[str, int]]:
+        return [(v.name, s) for v in self.variants for s in self.seeds]
+
+    @property
+    def variant_names(self) -> list[str]:
+        return [v.name for v in self.variants]
+
+    def run_configs(self) -> list[TrainConfig]:
+        """The config of each run on the run axis, in order."""
+        return [v.apply(self.config) for v in self.variants for _ in self.seeds]
+
+    def fingerprint(self) -> str:
+        """A hash of everything a checkpoint's state depends on except `total_steps`, which
+        `--resume DIR --total-steps N` may raise."""
+        values = to_dict(self.config)
+        values.pop("total_steps")
+        payload = {"config": values, "runs": self.runs, "env": self.env}
+        text = json.dumps(payload, sort_keys=True, default=str)
+        return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "schema_version": SCHEMA_VERSION,
+            "config": to_dict(self.config),
+            "variants": self.variant_names,
+            "seeds": list(self.seeds),
+            "runs": [{"variant": v, "seed": s} for v, s in self.runs],
+            "env": self.env,
+            "fingerprint": self.fingerprint(),
+        }
+
+
+def spec_from_json(meta: Any, source: str = CONFIG_FILE) -> RunSpec:
+    """The RunSpec of a parsed config.json (schema 0 or 1); errors name `source`."""
+    if not isinstance(meta, dict):
+        raise RunDirError(f"{source}: expected a JSON object, got {type(meta).__name__}")
+    version = meta.get("schema_version", 0)
+    if version not in (0, SCHEMA_VERSION):
+        raise RunDirError(
+            f"{source}: schema_version {version!r} is not one this version of std3_jax reads "
+            f"(0 or {SCHEMA_VERSION})"
+        )
+    missing = [k for k in ("config", "variants", "seeds", "env") if k not in meta]
+    if missing:
+        raise RunDirError(f"{source}: missing key {missing[0]!r}; is this a std3_jax run?")
+    values = meta["config"]
+    if not isinstance(values, dict):
+        raise RunDirError(f"{source}: 'config' must be an object")
+    try:
+        variants = parse_variants(list(meta["variants"]))
+        if version == 0:
+            values = _migrate_v0(values, variants)
+        config = from_dict(values)
+        seeds = tuple(int(s) for s in meta["seeds"])
+    except (ConfigError, TypeError, ValueError) as err:
+        raise RunDirError(f"{source}: {err}") from None
+    if not seeds or len(set(seeds)) != len(seeds):
+        raise RunDirError(f"{source}: 'seeds' must be distinct integers, got {meta['seeds']}")
+    if not isinstance(meta["env"], dict):
+        raise RunDirError(f"{source}: 'env' must be an object")
+    return RunSpec(config=config, variants=variants, seeds=seeds, env=dict(meta["env"]))
+
+
+def _migrate_v0(values: dict[str, Any], variants: Sequence[Variant]) -> dict[str, Any]:
+    """Schema 0 (before the static switches): renamed fields, switches from the weights."""
+    values = {RENAMED.get(k, k): v for k, v in values.items()}
+    values.setdefault("use_smoothing", any(v.regularizer != "none" for v in variants))
+    values.setdefault("use_spatial", float(values.get("spatial_weight", 0.0)) > 0)
+    values.setdefault("use_reward_penalty", float(values.get("reward_penalty_weight", 0.0)) > 0)
+    return values
+
+
+def _write_atomic(path: str, text: str) -> None:
+    tmp = f"{path}.tmp-{os.getpid()}"
+    with open(tmp, "w", newline="") as f:
+        f.write(text)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+
+
+def _without_empty(tree: Any) -> Any:
+    """`tree` with zero-size leaves as None: orbax refuses to save them (an MJX pipeline
+    state's `act` is [runs, 0]). They hold no data and are rebuilt from the template."""
+    return jax.tree.map(lambda x: None if x.size == 0 else x, tree)
+
+
+def _with_empty(restored: Any, like: Any) -> Any:
+    return jax.tree.map(
+        lambda t, r: np.zeros(t.shape, t.dtype) if t.size == 0 else r,
+        like,
+        restored,
+        is_leaf=lambda x: x is None,
+    )
+
+
+def _host(tree: Any) -> Any:
+    """Every leaf as a host numpy array (no device placement)."""
+    return jax.tree.map(np.asarray, jax.device_get(tree))
+
+
+class RunDir:
+    """Reads and writes the files of one run directory (see the module docstring)."""
+
+    def __init__(self, path: str) -> None:
+        if not isinstance(path, str) or not path.strip():
+            raise RunDirError("the run directory must be a non-empty path")
+        self.path = os.path.abspath(os.path.expanduser(path))
+
+    def file(self, name: str) -> str:
+        return os.path.join(self.path, name)
+
+    def __repr__(self) -> str:
+        return f"RunDir({self.path!r})"
+
+    # ----- checks, before anything is written -----------------------------------------
+    def contents(self) -> list[str]:
+        return sorted(os.listdir(self.path)) if os.path.isdir(self.path) else []
+
+    def check_new(self, overwrite: bool) -> None:
+        """Raise unless a new run may be written here (nothing is changed)."""
+        if os.path.exists(self.path) and not os.path.isdir(self.path):
+            raise RunDirError(f"{self.path} exists and is not a directory")
+        entries = self.contents()
+        if entries and not overwrite:
+            shown = ", ".join(entries[:4]) + (", …" if len(entries) > 4 else "")
+            raise RunDirError(
+                f"{self.path} is not empty ({shown}); pass --overwrite to replace the run "
+                f"there, or --resume {self.path} to continue it"
+            )
+        foreign = [e for e in entries if e not in RUN_FILES and not e.startswith(CONFIG_FILE)]
+        if foreign and overwrite:
+            raise RunDirError(
+                f"{self.path} holds files that are not a run's ({', '.join(foreign[:4])}); "
+                "--overwrite only replaces a run directory"
+            )
+        self._check_writable()
+
+    def _check_writable(self) -> None:
+        parent = self.path
+        while not os.path.exists(parent):
+            parent = os.path.dirname(parent)
+        if not os.path.isdir(parent) or not os.access(parent, os.W_OK | os.X_OK):
+            raise RunDirError(f"cannot write {self.path}: {parent} is not a writable directory")
+
+    def check_resumable(self) -> None:
+        if not os.path.isdir(self.path):
+            raise RunDirError(f"cannot resume {self.path}: no such directory")
+        if not os.path.exists(self.file(CONFIG_FILE)):
+            raise RunDirError(f"cannot resume {self.path}: it has no {CONFIG_FILE} (not a run)")
+        self._check_writable()
+
+    # ----- writing ----------------------------------------------------------------------
+    def create(self, overwrite: bool) -> None:
+        """Make the directory, removing a previous run's files first when `overwrite`."""
+        self.check_new(overwrite)
+        os.makedirs(self.path, exist_ok=True)
+        for name in self.contents():
+            target = self.file(name)
+            if os.path.isdir(target):
+                shutil.rmtree(target)
+            else:
+                os.remove(target)
+
+    def write_spec(self, spec: RunSpec) -> None:
+        _write_atomic(self.file(CONFIG_FILE), json.dumps(spec.to_json(), indent=2) + "\n")
+
+    def read_spec(self) -> RunSpec:
+        path = self.file(CONFIG_FILE)
+        try:
+            with open(path) as f:
+                meta = json.load(f)
+        except FileNotFoundError:
+            raise RunDirError(
+                f"{self.path} is not a run directory: it has no {CONFIG_FILE}"
+            ) from None
+        except json.JSONDecodeError as err:
+            raise RunDirError(f"{path} is not valid JSON: {err}") from None
+        except (OSError, UnicodeDecodeError) as err:
+            raise RunDirError(f"cannot read {path}: {err}") from None
+        return spec_from_json(meta, path)
+
+    def append_metrics(self, rows: Sequence[dict[str, Any]]) -> None:
+        path = self.file(METRICS_FILE)
+        new = not os.path.exists(path)
+        with open(path, "a", newline="") as f:
+            writer = csv.DictWriter(f, fieldnames=METRIC_COLUMNS)
+            if new:
+                writer.writeheader()
+            writer.writerows(rows)
+            f.flush()
+
+    def read_metrics(self) -> list[dict[str, Any]]:
+        """Rows of metrics.csv with numbers converted ([] if there is none yet)."""
+        path = self.file(METRICS_FILE)
+        return read_metrics(path) if os.path.exists(path) else []
+
+    def keep_metrics_through(self, step: int) -> None:
+        """Drop the rows after env step `step` (those of chunks a resume recomputes)."""
+        rows = [r for r in self.read_metrics() if r["step"] <= step]
+        buffer = io.StringIO()
+        writer = csv.DictWriter(buffer, fieldnames=METRIC_COLUMNS)
+        writer.writeheader()
+        writer.writerows(rows)
+        _write_atomic(self.file(METRICS_FILE), buffer.getvalue())
+
+    def write_summary(self, summary: dict[str, Any]) -> None:
+        _write_atomic(self.file(SUMMARY_FILE), json.dumps(summary, indent=2) + "\n")
+
+    def read_summary(self) -> dict[str, Any]:
+        with open(self.file(SUMMARY_FILE)) as f:
+            return json.load(f)
+
+    # ----- arrays -----------------------------------------------------------------------
+    def save_policy(self, tree: Any) -> None:
+        """Write the final policies (leading axis: the spec's runs) as host arrays."""
+        with ocp.StandardCheckpointer() as checkpointer:
+            checkpointer.save(self.file(POLICY_DIR), _host(tree), force=True)
+
+    def load_policy_tree(self) -> Any:
+        path = self.file(POLICY_DIR)
+        if not os.path.isdir(path):
+            raise RunDirError(f"{self.path} has no trained policy yet ({POLICY_DIR}/ is missing)")
+        with ocp.StandardCheckpointer() as checkpointer:
+            return checkpointer.restore(path)  # saved as numpy: restored as numpy
+
+    def checkpoints(self) -> CheckpointStore:
+        return CheckpointStore(self.file(CHECKPOINT_DIR), self.file(CORRUPT_DIR))
+
+    def has_policy(self) -> bool:
+        return os.path.isdir(self.file(POLICY_DIR))
+
+
+class CheckpointStore:
+    """The chunk checkpoints of a run: unpadded host arrays plus the RunSpec fingerprint."""
+
+    def __init__(self, directory: str, corrupt_directory: str, max_to_keep: int = 2) -> None:
+        self.directory = directory
+        self.corrupt_directory = corrupt_directory
+        options = ocp.CheckpointManagerOptions(max_to_keep=max_to_keep, create=True)
+        self.manager = ocp.CheckpointManager(directory, options=options)
+
+    def steps(self) -> list[int]:
+        return sorted(self.manager.all_steps())
+
+    def save(self, chunk: int, state: Any, fingerprint: str) -> None:
+        """Save `state` as checkpoint `chunk` and wait until it is on disk."""
+        args = ocp.args.Composite(
+            state=ocp.args.StandardSave(_without_empty(_host(state))),
+            meta=ocp.args.JsonSave({"fingerprint": fingerprint, "chunk": chunk}),
+        )
+        self.manager.save(chunk, args=args, force=True)
+        self.manager.wait_until_finished()
+
+    def restore_latest(self, like: Any, fingerprint: str) -> tuple[int, Any] | None:
+        """The newest readable checkpoint as (chunk, host state shaped like `like`).
+
+        An unreadable checkpoint is moved to `corrupt_checkpoints/` and the one before it
+        tried. A readable one written for another spec is an error. None: no checkpoint.
+        """
+        abstract = _without_empty(jax.tree.map(lambda x: np.empty(x.shape, x.dtype), like))
+        for step in reversed(self.steps()):
+            try:
+                restored = self.manager.restore(
+                    step,
+                    args=ocp.args.Composite(
+                        state=ocp.args.StandardRestore(abstract), meta=ocp.args.JsonRestore()
+                    ),
+                )
+                state, meta = restored.state, restored.meta
+                _check_shapes(state, abstract)
+            except Exception as err:  # noqa: BLE001 - any unreadable checkpoint is set aside
+                moved = self._set_aside(step)
+                log.warning("checkpoint %s is unreadable (%s); moved to %s", step, err, moved)
+                print(f"warning: checkpoint {step} is unreadable; moved it to {moved}")
+                continue
+            if meta.get("fingerprint") != fingerprint:
+                raise RunDirError(
+                    f"checkpoint {step} in {self.directory} belongs to another config "
+                    f"(fingerprint {meta.get('fingerprint')} != {fingerprint}); not resuming"
+                )
+            return step, _with_empty(state, like)
+        return None
+
+    def _set_aside(self, step: int) -> str:
+        os.makedirs(self.corrupt_directory, exist_ok=True)
+        target = os.path.join(self.corrupt_directory, f"{step}-{time.strftime('%Y%m%d-%H%M%S')}")
+        shutil.move(os.path.join(self.directory, str(step)), target)
+        self.manager.reload()
+        return target
+
+    def close(self) -> None:
+        self.manager.close()
+
+
+def _check_shapes(restored: Any, abstract: Any) -> None:
+    for got, want in zip(jax.tree.leaves(restored), jax.tree.leaves(abstract)):
+        if got.shape != want.shape or got.dtype != want.dtype:
+            raise ValueError(f"leaf {got.shape} {got.dtype} != {want.shape} {want.dtype}")
+
+
+def read_metrics(path: str) -> list[dict[str, Any]]:
+    """Rows of a metrics.csv, numbers converted."""
+    with open(path, newline="") as f:
+        rows = list(csv.DictReader(f))
+    for r in rows:
+        for k in r:
+            if k in _INT_COLUMNS:
+                r[k] = int(float(r[k]))
+            elif k not in _STR_COLUMNS:
+                r[k] = float(r[k])
+    return rows

@@ -1,0 +1,92 @@
+"""Process set-up shared by the CLI and the benchmarks: devices, the run-axis sharding and
+the persistent compilation cache.
+
+`use_all_cores` must run before JAX starts its backends (before the first array is made).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+from collections.abc import Sequence
+
+import jax
+import numpy as np
+
+from std3_jax.errors import ResourceError
+
+# At least this many runs per device: XLA compiles a size-1 batch axis into an unbatched
+# program that rounds differently on CPU, so a run alone would not equal itself in a set.
+MIN_RUNS_PER_DEVICE = 2
+
+
+def use_all_cores() -> None:
+    """On a CPU-only machine, expose one XLA host device per core (before JAX starts).
+
+    One XLA:CPU program runs its elementwise fusions on one thread; sharding the run axis
+    over one device per core is how a single process uses every core. Does nothing when
+    `JAX_PLATFORMS` names an accelerator or `JAX_NUM_CPU_DEVICES` is set.
+    """
+    if (
+        os.environ.get("JAX_PLATFORMS", "cpu") in ("", "cpu")
+        and "JAX_NUM_CPU_DEVICES" not in os.environ
+    ):
+        jax.config.update("jax_num_cpu_devices", max(1, os.cpu_count() or 1))
+
+
+def compilation_cache_dir() -> str:
+    """Where compiled programs persist: `$XDG_CACHE_HOME/std3_jax/jax` (or ~/.cache)."""
+    root = os.environ.get("XDG_CACHE_HOME", os.path.expanduser("~/.cache"))
+    return os.path.join(root, "std3_jax", "jax")
+
+
+def enable_compilation_cache(directory: str | None = None) -> None:
+    """Persist compiled programs, so a second run (or a resume) starts in seconds."""
+    jax.config.update("jax_compilation_cache_dir", directory or compilation_cache_dir())
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+
+
+def start_devices() -> list[jax.Device]:
+    """Start JAX's backend and return its devices; a failure is a one-line ResourceError."""
+    try:
+        return list(jax.devices())
+    except RuntimeError as err:
+        first = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
+        raise ResourceError(f"JAX could not start its devices: {first}") from None
+
+
+def padded_run_count(num_runs: int, num_devices: int) -> int:
+    """Runs on the run axis: a multiple of the device count, ≥ 2 runs per device."""
+    per_device = max(MIN_RUNS_PER_DEVICE, -(-num_runs // num_devices))
+    return per_device * num_devices
+
+
+def run_sharding(devices: Sequence[jax.Device]) -> jax.sharding.Sharding:
+    """Split the leading run axis of every leaf over `devices`."""
+    mesh = jax.sharding.Mesh(np.array(list(devices)), ("runs",))
+    return jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("runs"))
+
+
+def available_memory_bytes() -> int | None:
+    """Memory this process may still use: MemAvailable, or the cgroup limit if lower."""
+    available = None
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    available = int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    for path in ("/sys/fs/cgroup/memory.max", "/sys/fs/cgroup/memory/memory.limit_in_bytes"):
+        try:
+            with open(path) as f:
+                text = f.read().strip()
+        except OSError:
+            continue
+        if text.isdigit() and int(text) < 2**60:
+            limit = int(text)
+            available = limit if available is None else min(available, limit)
+    if available is None and hasattr(os, "sysconf"):
+        with contextlib.suppress(ValueError, OSError):
+            available = os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    return available
