@@ -9,12 +9,15 @@ goes to stderr.
 
     python -m benchmarks.env_throughput                       # everything (slow on CPU)
     python -m benchmarks.env_throughput --envs hopper,ant --backends generalized,mjx
+    python benchmarks/env_throughput.py ...                   # the same
+
+It runs on one XLA device without the persistent compilation cache (so `compile_s` is a
+compile).
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 from typing import Any
@@ -26,6 +29,11 @@ import numpy as np
 import envs
 from envs.brax_envs import BACKENDS, DEFAULT_BACKENDS
 from std3_jax.machine import machine_info
+
+if __package__:
+    from benchmarks import _common
+else:  # `python benchmarks/env_throughput.py`: this folder is sys.path[0]
+    import _common
 
 BRAX_NAMES = (*envs.registry.BRAX_NAMES, "inverted_pendulum_swingup")
 JAX_NAMES = ("mountain_car_continuous", "pendulum")  # pure-JAX, no physics backend
@@ -72,29 +80,24 @@ def measure(
     state = reset_compiled(keys)
     jax.block_until_ready(state)
     reset_compile_s = time.perf_counter() - start
-    start = time.perf_counter()
-    rollout_compiled = jax.jit(rollout).lower(state, actions).compile()
-    compile_s = time.perf_counter() - start
-
-    state, total = rollout_compiled(state, actions)  # warm-up run
-    jax.block_until_ready((state, total))
-    times: list[float] = []
-    while len(times) < repeats or (sum(times) < min_time_s and len(times) < 1000):
-        start = time.perf_counter()
-        state, total = rollout_compiled(state, actions)
-        jax.block_until_ready((state, total))
-        times.append(time.perf_counter() - start)
-    best = min(times)
+    timing = _common.time_jitted(
+        jax.jit(rollout),
+        (state, actions),
+        repeats=repeats,
+        min_time_s=min_time_s,
+        next_args=lambda out, args: (out[0], args[1]),  # go on from the last state
+    )
+    _, total = timing.output
     return {
         "env": name,
         "backend": backend or "jax",
         "num_envs": num_envs,
         "steps": steps,
-        "runs": len(times),
-        "steps_per_s": num_envs * steps / best,
-        "best_s": best,
-        "median_s": float(np.median(times)),
-        "compile_s": compile_s,
+        "runs": len(timing.times_s),
+        "steps_per_s": num_envs * steps / timing.best_s,
+        "best_s": timing.best_s,
+        "median_s": timing.median_s,
+        "compile_s": timing.compile_s,
         "reset_compile_s": reset_compile_s,
         "finite": bool(np.isfinite(np.asarray(total))),
     }
@@ -214,8 +217,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
                 results.append(row)
                 jax.clear_caches()
                 if args.out:  # keep partial results if the run is cut short
-                    with open(args.out, "w") as f:
-                        json.dump(_report(args, results), f, indent=2)
+                    _common.write_json(_report(args, results), args.out)
 
     agreement: dict[str, Any] = {}
     if args.agreement:
@@ -226,11 +228,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     report = _report(args, results)
     if agreement:
         report["agreement_with_mujoco"] = agreement
-    text = json.dumps(report, indent=2)
-    print(text)
-    if args.out:
-        with open(args.out, "w") as f:
-            f.write(text + "\n")
+    _common.emit_json(report, args.out)
     return report
 
 
@@ -250,4 +248,6 @@ def _report(args: argparse.Namespace, results: list[dict[str, Any]]) -> dict[str
 
 
 if __name__ == "__main__":
+    # Here, not in `main`: a caller of `main(argv)` has set up its own process.
+    _common.setup_process(host_devices=1, compilation_cache=False)
     main()

@@ -14,8 +14,12 @@ needs neither jax nor this project.
 With `--host-devices N` (default 2 on a multi-core machine) XLA:CPU exposes N host devices and
 the batch is also measured sharded across them ("ours_sharded"): one XLA:CPU program runs its
 fusions on one thread, so sharding the env batch is how a single process uses several cores.
+The persistent compilation cache is off, so `first_call_s` includes a real compile.
 
-    python benchmarks/highway_throughput.py [--out results.json]
+    python -m benchmarks.highway_throughput [--out results.json]
+    python benchmarks/highway_throughput.py [--out results.json]   # the same
+
+Only the standard library is imported at the top: `--highway-env-only` runs without jax.
 """
 
 from __future__ import annotations
@@ -26,6 +30,7 @@ import os
 import subprocess
 import sys
 import time
+from types import ModuleType
 
 N_ENVS = (1, 64, 1024)
 N_TRAFFIC = (0, 20, 50)
@@ -48,6 +53,15 @@ def _parse() -> argparse.Namespace:
 
 def _ints(text: str) -> list[int]:
     return [int(x) for x in text.split(",") if x]
+
+
+def _common_module() -> ModuleType:
+    """`benchmarks._common`, imported only when needed (it imports jax)."""
+    if __package__:
+        from benchmarks import _common
+    else:  # `python benchmarks/highway_throughput.py`: this folder is sys.path[0]
+        import _common
+    return _common
 
 
 # ----- highway-env (no jax needed) -------------------------------------------------------
@@ -126,6 +140,9 @@ def bench_ours(n_envs: int, n_traffic: int, env_steps: int, repeats: int, device
     import jax.numpy as jnp
 
     from envs.highway import make_driving
+    from std3_jax.runtime import run_sharding
+
+    _common = _common_module()
 
     env = make_driving(n_traffic=n_traffic)
     length = max(20, min(2000, env_steps // n_envs))
@@ -140,9 +157,7 @@ def bench_ours(n_envs: int, n_traffic: int, env_steps: int, repeats: int, device
         return jax.lax.scan(body, state, None, length=length)[0]
 
     if devices is not None:
-        from jax.sharding import Mesh, NamedSharding, PartitionSpec
-
-        sharding = NamedSharding(Mesh(devices, ("env",)), PartitionSpec("env"))
+        sharding = run_sharding(devices)  # the env axis split over the devices
         keys, actions = jax.device_put((keys, actions), sharding)
         roll_fn = jax.jit(roll, out_shardings=sharding)
     else:
@@ -150,23 +165,17 @@ def bench_ours(n_envs: int, n_traffic: int, env_steps: int, repeats: int, device
     state = reset(keys)
     if devices is not None:
         state = jax.device_put(state, sharding)
-    t0 = time.perf_counter()
-    state = jax.block_until_ready(roll_fn(state, actions))
-    compile_s = time.perf_counter() - t0
-    best = float("inf")
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        state = jax.block_until_ready(roll_fn(state, actions))
-        best = min(best, time.perf_counter() - t0)
-    finite = bool(jnp.all(jnp.isfinite(state.obs)))
+    timing = _common.time_jitted(
+        roll_fn, (state, actions), repeats=repeats, next_args=lambda out, args: (out, args[1])
+    )
     return {
         "n_envs": n_envs,
         "n_traffic": n_traffic,
         "slots": env.n_slots,
         "steps_per_call": length,
-        "steps_per_s": n_envs * length / best,
-        "first_call_s": compile_s,
-        "finite": finite,
+        "steps_per_s": n_envs * length / timing.best_s,
+        "first_call_s": timing.compile_s + timing.warmup_s,  # compile + one call
+        "finite": bool(jnp.all(jnp.isfinite(timing.output.obs))),
     }
 
 
@@ -176,9 +185,8 @@ def main() -> None:
     if args.highway_env_only:
         print(json.dumps(bench_highway_env(counts, args.hw_steps)))
         return
-    if args.host_devices > 1:
-        flag = f"--xla_force_host_platform_device_count={args.host_devices}"
-        os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} {flag}".strip()
+    _common = _common_module()
+    _common.setup_process(host_devices=max(1, args.host_devices), compilation_cache=False)
     import jax
 
     from std3_jax.machine import machine_info
@@ -231,13 +239,8 @@ def main() -> None:
             summary["ratio_vs_highway_env"] = best / hw20
             summary["meets_1000x"] = best / hw20 >= 1000
         result["target_1024_envs_20_vehicles"] = summary
-    text = json.dumps(result, indent=2)
-    print(text)
-    if args.out:
-        with open(args.out, "w") as f:
-            f.write(text + "\n")
+    _common.emit_json(result, args.out)
 
 
 if __name__ == "__main__":
-    sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
     main()

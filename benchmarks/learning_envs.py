@@ -7,11 +7,15 @@ best eval return, how many seeds reached `--threshold`, and the paper-protocol s
 (return and roughness per variant, % vs TD3).
 
     # inverted_pendulum: TD3 solves it on generalized but not on spring
-    python benchmarks/learning_envs.py --env inverted_pendulum --variants td3 \
+    python -m benchmarks.learning_envs --env inverted_pendulum --variants td3 \
         --backends generalized,spring --seeds 3 --total-steps 30000 --threshold 900
     # the swing-up: STD3_C,lin against TD3
-    python benchmarks/learning_envs.py --env inverted_pendulum_swingup \
+    python -m benchmarks.learning_envs --env inverted_pendulum_swingup \
         --variants td3,std3_c_lin --backends mjx --seeds 3 --total-steps 100000
+
+(`python benchmarks/learning_envs.py ...` is the same.) Each backend's run directory,
+`--out/ENV_BACKEND`, is overwritten. `--backends default` is the env's default backend, and
+the only choice for a pure-JAX env such as pendulum (it has no physics backend).
 """
 
 from __future__ import annotations
@@ -21,23 +25,24 @@ import json
 import os
 import time
 
-from std3_jax import experiment, presets, train
-from std3_jax.config import parse_assignment
+from std3_jax import experiment
+from std3_jax.errors import ConfigError
 from std3_jax.machine import machine_info
+from std3_jax.rundir import RunDir
+
+if __package__:
+    from benchmarks import _common
+else:  # `python benchmarks/learning_envs.py`: this folder is sys.path[0]
+    import _common
 
 
-def _seed_traces(out_dir: str) -> dict[str, dict[str, list[list[float]]]]:
-    """variant → seed → [[step, eval_return], ...] from the run's metrics.csv."""
+def _seed_traces(run_dir: RunDir) -> dict[str, dict[str, list[list[float]]]]:
+    """variant → seed → [[step, eval_return], ...] from the run's metrics."""
     traces: dict[str, dict[str, list[list[float]]]] = {}
-    for row in experiment.read_metrics(os.path.join(out_dir, "metrics.csv")):
+    for row in run_dir.read_metrics():
         seed_trace = traces.setdefault(row["variant"], {}).setdefault(str(row["seed"]), [])
         seed_trace.append([row["step"], round(row["eval_return"], 1)])
     return traces
-
-
-def _resolved_backend(out_dir: str) -> str:
-    with open(os.path.join(out_dir, "config.json")) as f:
-        return json.load(f)["env"]["backend"]
 
 
 def main() -> None:
@@ -55,30 +60,35 @@ def main() -> None:
     parser.add_argument("--results", default="benchmarks/results_learning_envs.jsonl")
     args = parser.parse_args()
 
-    base = presets.preset(args.env, "quick")
-    changes = dict(parse_assignment(base, a) for a in args.set)
-    if args.total_steps is not None:
-        changes["total_steps"] = args.total_steps
-    base = base.replace(**changes) if changes else base
+    _common.setup_process()  # as `python -m std3_jax.train` does
     backends = [None if b == "default" else b for b in args.backends.split(",")]
-    configs = [base.replace(backend=b) for b in backends]  # all checked before training
-    train.use_all_cores()  # as `python -m std3_jax.train` does
-    train.enable_compilation_cache()
+    try:
+        base = _common.build_config(args.env, args.set, total_steps=args.total_steps)
+        configs = [base.replace(backend=b) for b in backends]  # all checked before training
+    except ConfigError as err:
+        parser.error(str(err))
 
     for config in configs:
         out = os.path.join(args.out, f"{config.env}_{config.backend or 'default'}")
         t0 = time.time()
         result = experiment.run(
-            config, args.variants, args.seeds, out, progress=False, make_plots=False
+            config,
+            args.variants,
+            args.seeds,
+            out,
+            overwrite=True,
+            progress=False,
+            make_plots=False,
         )
-        traces = _seed_traces(out)
+        run_dir = RunDir(out)
+        traces = _seed_traces(run_dir)
         best = {
             v: {s: max(r for _, r in t) for s, t in by_seed.items()}
             for v, by_seed in traces.items()
         }
         line = {
             "env": config.env,
-            "backend": _resolved_backend(out),
+            "backend": run_dir.read_spec().env["backend"],
             "variants": args.variants.split(","),
             "seeds": args.seeds,
             "total_steps": config.total_steps,

@@ -5,8 +5,12 @@ settings at the pendulum `quick` budget and prints one JSON line per setting wit
 paper-protocol summary: median-seed return, pooled return and roughness, and the
 std3_c_lin roughness as a fraction of TD3's.
 
-    python benchmarks/normalization_pendulum.py --seeds 3 --out runs/norm_pendulum \
+    python -m benchmarks.normalization_pendulum --seeds 3 --out runs/norm_pendulum \
         [--total-steps 15000 --warmup-steps 5000 --eval-every 1000]
+
+(`python benchmarks/normalization_pendulum.py ...` is the same.) It runs as
+`python -m std3_jax.train` does (one XLA host device per core, persistent compilation
+cache); each setting's run directory, `--out/obsX_rewY`, is overwritten.
 """
 
 from __future__ import annotations
@@ -17,33 +21,46 @@ import json
 import os
 import time
 
-from std3_jax import experiment, presets
+from std3_jax import experiment
+from std3_jax.errors import ConfigError
 from std3_jax.machine import machine_info
+
+if __package__:
+    from benchmarks import _common
+else:  # `python benchmarks/normalization_pendulum.py`: this folder is sys.path[0]
+    import _common
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser()
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", type=int, default=3)
     parser.add_argument("--out", default="runs/norm_pendulum")
     parser.add_argument("--total-steps", type=int, default=None)
     parser.add_argument("--warmup-steps", type=int, default=None)
     parser.add_argument("--eval-every", type=int, default=None)
     args = parser.parse_args()
-    base = presets.preset("pendulum", "quick")
+    _common.setup_process()  # as `python -m std3_jax.train` does
     changes = {
         k: v
-        for k, v in dict(
-            total_steps=args.total_steps, warmup_steps=args.warmup_steps, eval_every=args.eval_every
-        ).items()
+        for k, v in dict(warmup_steps=args.warmup_steps, eval_every=args.eval_every).items()
         if v is not None
     }
-    base = base.replace(**changes) if changes else base
+    try:
+        base = _common.build_config("pendulum", total_steps=args.total_steps, changes=changes)
+    except ConfigError as err:
+        parser.error(str(err))
     for obs_on, rew_on in itertools.product((True, False), repeat=2):
         config = base.replace(normalize_obs=obs_on, normalize_reward=rew_on)
         out = os.path.join(args.out, f"obs{int(obs_on)}_rew{int(rew_on)}")
         t0 = time.time()
         result = experiment.run(
-            config, "td3,std3_c_lin", args.seeds, out, progress=False, make_plots=False
+            config,
+            "td3,std3_c_lin",
+            args.seeds,
+            out,
+            overwrite=True,
+            progress=False,
+            make_plots=False,
         )
         td3, c_lin = result["variants"]["td3"], result["variants"]["std3_c_lin"]
         per_seed = {

@@ -9,13 +9,11 @@ TensorBoard or a notebook plot. A signal only sets a flag the loop reads between
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import os
-import signal
-import sys
 import time
-from collections.abc import Callable, Iterator, Sequence
-from contextlib import contextmanager
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import jax
@@ -24,6 +22,7 @@ import numpy as np
 from std3_jax import plots, runtime, summary
 from std3_jax.config import TrainConfig
 from std3_jax.errors import NonFiniteLossError, ResourceError, RunDirError
+from std3_jax.interrupts import StopFlag, wait
 from std3_jax.machine import machine_info
 from std3_jax.rundir import METRIC_COLUMNS, RunDir, RunSpec, read_metrics
 from std3_jax.trainer import RoundMetrics, TrainSetup, TrainState, init, make_setup, train_round
@@ -139,41 +138,6 @@ def initial_inputs(spec: RunSpec) -> tuple[np.ndarray, Any]:
     return keys, hparams
 
 
-# ----- stopping on a signal -------------------------------------------------------------------
-class StopFlag:
-    """Set by SIGINT/SIGTERM; the loop reads it between rounds. A second signal exits at
-    once (the last complete checkpoint stays readable: orbax writes each one to a
-    temporary directory and renames it when complete)."""
-
-    def __init__(self) -> None:
-        self.requested = False
-        self.signal_name = ""
-
-    def request(self, signum: int, frame: Any) -> None:  # noqa: ARG002
-        if self.requested:
-            print("\nsecond interrupt: exiting now", file=sys.stderr, flush=True)
-            os._exit(130)
-        self.requested = True
-        self.signal_name = signal.Signals(signum).name
-        print(
-            f"\n{self.signal_name}: stopping after the current step "
-            "(interrupt again to exit at once)",
-            file=sys.stderr,
-            flush=True,
-        )
-
-    @contextmanager
-    def installed(self) -> Iterator[StopFlag]:
-        """Handle SIGINT and SIGTERM with this flag inside the block (main thread only)."""
-        signals = (signal.SIGINT, signal.SIGTERM)
-        previous = {s: signal.signal(s, self.request) for s in signals}
-        try:
-            yield self
-        finally:
-            for s, handler in previous.items():
-                signal.signal(s, handler)
-
-
 class Interrupted(Exception):
     """Training stopped on a signal; the message says what was saved."""
 
@@ -287,14 +251,20 @@ def train_loop(
     num_runs = len(spec.runs)
     chunk = first_chunk
     while chunk < last_chunk and not (stop and stop.requested):
-        state, metrics = round_fn(state)
+        state, metrics = round_fn(state)  # dispatched; the device works on
         chunk += 1
-        metrics = unpad_runs(jax.device_get(metrics), num_runs)
+        metrics = unpad_runs(wait(jax.device_get, metrics), num_runs)
         step = config.warmup_steps + chunk * config.eval_every
         report = RoundReport(chunk, step, metrics, metrics_rows(spec, step, metrics), state)
-        for hook in hooks:
-            hook(report)
+        with stop.critical() if stop else _nothing():
+            for hook in hooks:
+                hook(report)
     return state, chunk
+
+
+@contextlib.contextmanager
+def _nothing() -> Any:
+    yield
 
 
 # ----- a whole run --------------------------------------------------------------------------
@@ -463,11 +433,13 @@ def _run(
             print(f"{run_dir.path} is already trained to {config.total_steps} steps")
             return run_dir.read_summary()
         # Only now does the directory change: the extended config, the rows to recompute.
-        run_dir.write_spec(spec)
-        run_dir.keep_metrics_through(config.warmup_steps + first_chunk * config.eval_every)
+        with stop.critical():
+            run_dir.write_spec(spec)
+            run_dir.keep_metrics_through(config.warmup_steps + first_chunk * config.eval_every)
     else:
-        run_dir.create(prepared.overwrite)
-        run_dir.write_spec(spec)
+        with stop.critical():
+            run_dir.create(prepared.overwrite)
+            run_dir.write_spec(spec)
         store = run_dir.checkpoints()
 
     saved: list[int] = [first_chunk] if first_chunk else []
@@ -475,26 +447,24 @@ def _run(
     t0 = time.time()
     close_bar = None
     try:
+        # Nothing in flight is worth finishing until training starts: exit at once.
+        stop.exit_message = _saved_message(run_dir, saved, spec)
+        if stop.requested:
+            raise _stopped(stop, run_dir, saved, spec)
         if state is None:
             log(f"warm-up: {config.warmup_steps} random steps × {num_runs} runs …")
-            state = vmapped_init(keys, hparams)
-        if stop.requested:
-            raise _stopped(stop, run_dir, saved, spec)
+            state = wait(lambda: jax.block_until_ready(vmapped_init(keys, hparams)))
         log("compiling the training program …")
         t_compile = time.time()
-        round_fn = (
-            jax.jit(
-                jax.vmap(lambda s: train_round(setup, s)),
-                in_shardings=sharding,
-                out_shardings=sharding,
-                donate_argnums=0,
-            )
-            .lower(state)
-            .compile()
+        jitted_round = jax.jit(
+            jax.vmap(lambda s: train_round(setup, s)),
+            in_shardings=sharding,
+            out_shardings=sharding,
+            donate_argnums=0,
         )
+        round_fn = wait(lambda: jitted_round.lower(state).compile())
         log(f"compiled in {time.time() - t_compile:.1f} s")
-        if stop.requested:
-            raise _stopped(stop, run_dir, saved, spec)
+        stop.exit_message = None
         hooks: list[Hook] = [
             check_finite_hook(spec),
             csv_hook(run_dir),
@@ -516,12 +486,19 @@ def _run(
     elapsed = time.time() - t0
     if chunk < config.num_chunks:  # max_chunks: a resumable partial run
         return {"chunks_done": chunk, "wall_time_s": elapsed}
-    return finish(
-        run_dir, spec, state, summary_best, summary_last_fraction, make_plots, elapsed, last_eval[0]
-    )
+    with stop.critical():
+        return finish(
+            run_dir, spec, state, summary_best, summary_last_fraction, make_plots, elapsed,
+            last_eval[0],
+        )  # fmt: skip
 
 
 def _stopped(stop: StopFlag, run_dir: RunDir, saved: list[int], spec: RunSpec) -> Interrupted:
+    return Interrupted(f"interrupted by {stop.signal_name}: {_saved_message(run_dir, saved, spec)}")
+
+
+def _saved_message(run_dir: RunDir, saved: list[int], spec: RunSpec) -> str:
+    """What is on disk to continue from, truthfully."""
     if saved:
         step = spec.config.warmup_steps + saved[-1] * spec.config.eval_every
         what = (
@@ -533,7 +510,7 @@ def _stopped(stop: StopFlag, run_dir: RunDir, saved: list[int], spec: RunSpec) -
             f"no chunk had finished, so no checkpoint was saved; --resume {run_dir.path} "
             "starts the run from the beginning"
         )
-    return Interrupted(f"interrupted by {stop.signal_name}: {what}")
+    return what
 
 
 def finish(

@@ -237,7 +237,10 @@ class RunDir:
     def create(self, overwrite: bool) -> None:
         """Make the directory, removing a previous run's files first when `overwrite`."""
         self.check_new(overwrite)
-        os.makedirs(self.path, exist_ok=True)
+        try:
+            os.makedirs(self.path, exist_ok=True)
+        except OSError as err:
+            raise RunDirError(f"cannot create {self.path}: {err.strerror}") from None
         for name in self.contents():
             target = self.file(name)
             if os.path.isdir(target):

@@ -31,7 +31,9 @@ def use_all_cores() -> None:
         os.environ.get("JAX_PLATFORMS", "cpu") in ("", "cpu")
         and "JAX_NUM_CPU_DEVICES" not in os.environ
     ):
-        jax.config.update("jax_num_cpu_devices", max(1, os.cpu_count() or 1))
+        # Backends already started (e.g. in a notebook): keep them.
+        with contextlib.suppress(RuntimeError):
+            jax.config.update("jax_num_cpu_devices", max(1, os.cpu_count() or 1))
 
 
 def compilation_cache_dir() -> str:

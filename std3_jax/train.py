@@ -26,8 +26,15 @@ than the run's) to extend a finished or interrupted run.
 """
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse with one-line errors (exit 2), like every other error of the CLI."""
+
+    def error(self, message: str) -> None:  # type: ignore[override]
+        self.exit(2, f"error: {message} (see --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="python -m std3_jax.train",
         description="Train TD3 / smoothed TD3 variants × seeds in one compiled program.",
         epilog=EPILOG,
@@ -105,6 +112,8 @@ def resolve(args: argparse.Namespace):
         key, value = parse_assignment(assignment)
         if key == "env":
             raise ConfigError("choose the env with --env, not --set env=…")
+        if key in ("regularizer", "schedule"):
+            raise ConfigError(f"{key} is set by the variant; choose variants with --variant")
         changes[key] = value
     if changes:
         config = config.replace(**changes)
@@ -113,6 +122,8 @@ def resolve(args: argparse.Namespace):
     if seeds > MAX_RUNS:
         raise ConfigError(f"--seeds must be at most {MAX_RUNS}, got {seeds}")
     out = args.out if args.out is not None else f"runs/{env}"
+    if not out.strip():
+        raise ConfigError("--out must be a non-empty path")
     return config, ",".join(v.name for v in variants), seeds, out
 
 
@@ -153,7 +164,7 @@ def main(argv: list[str] | None = None) -> int:
 
 def _main(args: argparse.Namespace) -> int:
     from std3_jax import experiment, runtime, summary
-    from std3_jax.errors import EXIT_INTERRUPTED, Std3Error
+    from std3_jax.errors import EXIT_INTERRUPTED, ConfigError, RunDirError, Std3Error
 
     def log(message: str) -> None:
         print(message, file=sys.stderr, flush=True)
@@ -163,6 +174,8 @@ def _main(args: argparse.Namespace) -> int:
         runtime.enable_compilation_cache()
 
         if args.resume is not None:
+            if not args.resume.strip():
+                raise ConfigError("--resume must be a non-empty path")
             _check_resume_flags(args)
             total_steps = _int_flag("--total-steps", args.total_steps)
             prepared = experiment.prepare_resume(args.resume, total_steps)
@@ -186,6 +199,9 @@ def _main(args: argparse.Namespace) -> int:
     except Std3Error as err:
         print(f"error: {err}", file=sys.stderr)
         return err.exit_code
+    except OSError as err:  # the disk, not the code: full, read-only, permissions
+        print(f"error: {err.strerror or err}: {err.filename or ''}".rstrip(": "), file=sys.stderr)
+        return RunDirError.exit_code
     if "variants" in result:
         print(summary.format_table(result, config.env))
     print(f"wall time {time.time() - t0:.0f} s; results in {prepared.run_dir.path}")

@@ -1,0 +1,133 @@
+"""What the benchmarks share: process set-up, configs from flags, timing, JSON output.
+
+Imported as `from benchmarks import _common` (`python -m benchmarks.NAME`) or as
+`import _common` (`python benchmarks/NAME.py`, where this folder is `sys.path[0]`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import statistics
+import time
+from collections.abc import Callable, Mapping, Sequence
+from typing import Any
+
+import jax
+
+from std3_jax import presets, runtime
+from std3_jax.config import TrainConfig, parse_assignment
+from std3_jax.errors import ConfigError
+
+
+def setup_process(host_devices: int | None = None, *, compilation_cache: bool = True) -> None:
+    """Devices and compilation cache of this process; call before JAX starts its backend.
+
+    Args:
+      host_devices: None: one XLA host device per core, as `python -m std3_jax.train` does
+        (`runtime.use_all_cores`); N: exactly N XLA:CPU devices.
+      compilation_cache: persist compiled programs (`runtime.enable_compilation_cache`).
+        Leave it off where compile time is measured: a cache hit is not a compile.
+    """
+    if host_devices is None:
+        runtime.use_all_cores()
+    else:
+        if host_devices < 1:
+            raise ValueError(f"host_devices must be >= 1, got {host_devices}")
+        jax.config.update("jax_num_cpu_devices", host_devices)
+    if compilation_cache:
+        runtime.enable_compilation_cache()
+
+
+def build_config(
+    env: str,
+    assignments: Sequence[str] = (),
+    *,
+    preset: str = "quick",
+    total_steps: int | None = None,
+    changes: Mapping[str, Any] | None = None,
+) -> TrainConfig:
+    """Preset `preset` of `env`, then `changes`, `--set key=value` assignments and
+    `total_steps`, validated together. Raises ConfigError (also for `--set env=…`)."""
+    values: dict[str, Any] = dict(changes or {})
+    for assignment in assignments:
+        key, value = parse_assignment(assignment)
+        if key == "env":
+            raise ConfigError("choose the env with --env, not --set env=…")
+        values[key] = value
+    if total_steps is not None:
+        values["total_steps"] = total_steps
+    config = presets.preset(env, preset)
+    return config.replace(**values) if values else config
+
+
+@dataclasses.dataclass(frozen=True)
+class Timing:
+    """Wall times of one compiled program: compile, warm-up call, timed calls."""
+
+    compile_s: float
+    warmup_s: float
+    times_s: tuple[float, ...]
+    output: Any  # what the last call returned
+
+    @property
+    def best_s(self) -> float:
+        return min(self.times_s)
+
+    @property
+    def total_s(self) -> float:
+        return sum(self.times_s)
+
+    @property
+    def median_s(self) -> float:
+        return float(statistics.median(self.times_s))
+
+
+def time_jitted(
+    fn: Any,
+    args: tuple[Any, ...],
+    *,
+    repeats: int,
+    min_time_s: float = 0.0,
+    max_calls: int = 1000,
+    next_args: Callable[[Any, tuple[Any, ...]], tuple[Any, ...]] | None = None,
+) -> Timing:
+    """Time `fn(*args)`, a `jax.jit`-wrapped function, compile excluded.
+
+    Compiles ahead of time (`compile_s`), makes one warm-up call, then times at least
+    `repeats` calls, and more until `min_time_s` have passed (at most `max_calls`), each
+    waited for with `block_until_ready`. `next_args(output, args)` gives the next call's
+    arguments, e.g. the returned state; it is required when `fn` donates its inputs.
+    """
+    if repeats < 1:
+        raise ValueError(f"repeats must be >= 1, got {repeats}")
+    start = time.perf_counter()
+    compiled = fn.lower(*args).compile()
+    compile_s = time.perf_counter() - start
+    start = time.perf_counter()
+    output = jax.block_until_ready(compiled(*args))
+    warmup_s = time.perf_counter() - start
+    times: list[float] = []
+    while len(times) < repeats or (sum(times) < min_time_s and len(times) < max_calls):
+        if next_args is not None:
+            args = next_args(output, args)
+        start = time.perf_counter()
+        output = jax.block_until_ready(compiled(*args))
+        times.append(time.perf_counter() - start)
+    return Timing(compile_s, warmup_s, tuple(times), output)
+
+
+def write_json(report: Any, path: str, indent: int = 2) -> None:
+    """Write `report` as JSON to `path` (through a temporary file, then a rename)."""
+    tmp = f"{path}.tmp-{os.getpid()}"
+    with open(tmp, "w") as f:
+        f.write(json.dumps(report, indent=indent) + "\n")
+    os.replace(tmp, path)
+
+
+def emit_json(report: Any, out: str | None = None, indent: int = 2) -> None:
+    """Print `report` as JSON on stdout and, if `out` is given, also write it there."""
+    print(json.dumps(report, indent=indent), flush=True)
+    if out:
+        write_json(report, out, indent)

@@ -1,0 +1,176 @@
+"""The networks: `dense`'s custom VJP against plain autodiff, `pairwise_sum`, the actor's
+range, the twin critics' shape and independence, and `to_env_units`."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from std3_jax.networks import Actor, BatchDense, TwinCritic, dense, pairwise_sum, to_env_units
+
+SHAPES = [  # (batch, in, out): single outputs and batches that are not powers of two
+    (1, 3, 1),
+    (3, 5, 1),
+    (7, 4, 1),
+    (100, 17, 1),
+    (1, 2, 4),
+    (3, 6, 2),
+    (7, 3, 5),
+    (100, 8, 8),
+    (64, 5, 3),
+]
+
+
+def plain_dense(x, kernel, bias):
+    return x @ kernel + bias
+
+
+def random_args(batch, n_in, n_out, seed=0):
+    kx, kw, kb, kg = jax.random.split(jax.random.PRNGKey(seed), 4)
+    x = jax.random.normal(kx, (batch, n_in))
+    kernel = jax.random.normal(kw, (n_in, n_out))
+    bias = jax.random.normal(kb, (n_out,))
+    cotangent = jax.random.normal(kg, (batch, n_out))
+    return x, kernel, bias, cotangent
+
+
+@pytest.mark.parametrize("jit", [False, True], ids=["eager", "jit"])
+@pytest.mark.parametrize("shape", SHAPES, ids=lambda s: "x".join(map(str, s)))
+def test_dense_forward_and_vjp_match_plain_autodiff(shape, jit):
+    x, kernel, bias, cotangent = random_args(*shape)
+    wrap = jax.jit if jit else (lambda f: f)
+    out, vjp = wrap(lambda *a: jax.vjp(dense, *a))(x, kernel, bias)
+    ref_out, ref_vjp = jax.vjp(plain_dense, x, kernel, bias)
+    np.testing.assert_allclose(out, ref_out, rtol=1e-6, atol=1e-6)
+    grads = vjp(cotangent)
+    ref = ref_vjp(cotangent)
+    for name, g, r in zip(("x", "kernel", "bias"), grads, ref):
+        assert g.shape == r.shape, name
+        np.testing.assert_allclose(g, r, rtol=1e-5, atol=1e-5, err_msg=name)
+    # Against numpy in float64 as well (not only jax against jax).
+    xs, ws, gs = (np.asarray(a, np.float64) for a in (x, kernel, cotangent))
+    np.testing.assert_allclose(grads[0], gs @ ws.T, rtol=1e-5, atol=1e-5)
+    np.testing.assert_allclose(grads[1], xs.T @ gs, rtol=1e-5, atol=1e-5)
+    np.testing.assert_allclose(grads[2], gs.sum(0), rtol=1e-5, atol=1e-5)
+
+
+@pytest.mark.parametrize("shape", [(1, 3, 1), (7, 4, 1), (100, 6, 3)])
+def test_dense_grad_of_a_scalar_loss_and_second_use(shape):
+    """jax.grad through a two-layer use of `dense` (the kernel's gradient feeds a tanh)."""
+    x, kernel, bias, _ = random_args(*shape, seed=1)
+    k2 = jax.random.normal(jax.random.PRNGKey(2), (shape[2], 1))
+
+    def loss(f, x, kernel, bias):
+        h = jnp.tanh(f(x, kernel, bias))
+        return jnp.sum(jnp.square(f(h, k2, jnp.zeros(1))))
+
+    got = jax.grad(lambda *a: loss(dense, *a), argnums=(0, 1, 2))(x, kernel, bias)
+    want = jax.grad(lambda *a: loss(plain_dense, *a), argnums=(0, 1, 2))(x, kernel, bias)
+    for g, w in zip(got, want):
+        np.testing.assert_allclose(g, w, rtol=1e-5, atol=1e-5)
+
+
+@pytest.mark.parametrize("n_out", [1, 3])
+def test_dense_grads_vmapped_equal_alone_bit_for_bit(n_out):
+    """The reason for the custom VJP: seed i of a vmapped gradient equals seed i alone."""
+
+    def grads(x, kernel, bias, cotangent):
+        return jax.vjp(dense, x, kernel, bias)[1](cotangent)
+
+    args = [random_args(37, 5, n_out, seed=s) for s in range(3)]
+    stacked = jax.tree.map(lambda *a: jnp.stack(a), *args)
+    batched = jax.jit(jax.vmap(grads))(*stacked)
+    for i, a in enumerate(args):
+        alone = jax.jit(grads)(*a)
+        for name, g, b in zip(("x", "kernel", "bias"), alone, batched):
+            np.testing.assert_array_equal(g, b[i], err_msg=f"{name} seed {i}")
+
+
+@pytest.mark.parametrize("n", [1, 2, 3, 5, 7, 8, 100, 1000])
+def test_pairwise_sum_equals_sum(n):
+    x = jax.random.normal(jax.random.PRNGKey(n), (n, 3, 2))
+    got = pairwise_sum(x)
+    assert got.shape == (3, 2)
+    np.testing.assert_allclose(got, jnp.sum(x, axis=0), rtol=1e-5, atol=1e-5)
+    np.testing.assert_allclose(got, np.sum(np.asarray(x, np.float64), axis=0), rtol=1e-5, atol=1e-5)
+    ints = jnp.arange(n, dtype=jnp.int32)
+    assert int(pairwise_sum(ints)) == n * (n - 1) // 2  # exact, dtype kept
+    assert pairwise_sum(ints).dtype == jnp.int32
+
+
+def test_pairwise_sum_order_is_a_binary_tree():
+    # (1e8 + −1e8) + (1 + 1) = 2 exactly; a left-to-right float32 sum gives 1.
+    x = jnp.array([1e8, 1.0, -1e8, 1.0], jnp.float32)
+    assert float(pairwise_sum(x)) == 2.0
+    # The tree pairs x[i] with x[i + half]: [1e8, -1e8, 1, 1] → (1e8 + 1) + (−1e8 + 1) = 0.
+    y = jnp.array([1e8, -1e8, 1.0, 1.0], jnp.float32)
+    assert float(pairwise_sum(y)) == 0.0
+    # Padding a length that is not a power of two changes nothing.
+    np.testing.assert_array_equal(pairwise_sum(jnp.array([1.0, 2.0, 3.0])), 6.0)
+    np.testing.assert_array_equal(pairwise_sum(jnp.zeros((0, 2))), [0.0, 0.0])  # empty: 0
+
+
+def test_batch_dense_matches_flax_dense_semantics():
+    layer = BatchDense(3)
+    x = jax.random.normal(jax.random.PRNGKey(0), (2, 5, 4))  # extra leading dims
+    params = layer.init(jax.random.PRNGKey(1), x)
+    p = params["params"]
+    assert p["kernel"].shape == (4, 3) and p["bias"].shape == (3,)
+    np.testing.assert_array_equal(p["bias"], 0.0)  # zero bias init
+    params = {"params": {"kernel": p["kernel"], "bias": jnp.array([0.5, -1.0, 2.0])}}
+    out = layer.apply(params, x)
+    assert out.shape == (2, 5, 3)
+    np.testing.assert_allclose(
+        out, x @ params["params"]["kernel"] + params["params"]["bias"], rtol=1e-5, atol=1e-6
+    )
+
+
+def test_actor_outputs_lie_in_the_unit_box():
+    actor = Actor((8, 8), 3)
+    obs = jax.random.normal(jax.random.PRNGKey(0), (50, 4))
+    params = actor.init(jax.random.PRNGKey(1), obs)
+    # Blow the kernels up so the tanh saturates.
+    big = jax.tree.map(lambda x: 100.0 * x, params)
+    for p, scale in ((params, 1.0), (big, 1e3)):
+        out = actor.apply(p, scale * obs)
+        assert out.shape == (50, 3)
+        assert np.all(np.abs(np.asarray(out)) <= 1.0)
+    saturated = np.asarray(actor.apply(big, 1e3 * obs))
+    assert np.any(np.abs(saturated) == 1.0)  # the bounds are reached, not exceeded
+    # Unbatched input works as well.
+    assert actor.apply(params, obs[0]).shape == (3,)
+
+
+def test_twin_critic_shape_and_independent_heads():
+    critic = TwinCritic((8, 8))
+    obs, act = jnp.ones((5, 3)), jnp.ones((5, 2))
+    params = critic.init(jax.random.PRNGKey(0), obs, act)
+    q = critic.apply(params, obs, act)
+    assert q.shape == (5, 2)
+    assert critic.apply(params, jnp.ones((2, 4, 3)), jnp.ones((2, 4, 2))).shape == (2, 4, 2)
+    assert critic.apply(params, jnp.ones(3), jnp.ones(2)).shape == (2,)
+    x = jax.random.normal(jax.random.PRNGKey(1), (20, 5))
+    q = critic.apply(params, x[:, :3], x[:, 3:])
+    assert not np.allclose(q[:, 0], q[:, 1])  # two different functions
+    for leaf in jax.tree.leaves(params):
+        assert leaf.shape[0] == 2  # one slice per head
+    kernels = [leaf for leaf in jax.tree.leaves(params) if leaf.ndim == 3]
+    for k in kernels:
+        assert not np.allclose(k[0], k[1])  # independently initialised
+    # Head j depends only on its own slice of the parameters.
+    zeroed = jax.tree.map(lambda leaf: leaf.at[1].set(0.0), params)
+    q0 = critic.apply(zeroed, x[:, :3], x[:, 3:])
+    np.testing.assert_array_equal(q0[:, 0], q[:, 0])
+    np.testing.assert_array_equal(q0[:, 1], 0.0)
+
+
+def test_to_env_units():
+    low, high = jnp.array([-2.0, 0.0, 10.0]), jnp.array([2.0, 1.0, 30.0])
+    np.testing.assert_allclose(to_env_units(-jnp.ones(3), low, high), low)
+    np.testing.assert_allclose(to_env_units(jnp.ones(3), low, high), high)
+    np.testing.assert_allclose(to_env_units(jnp.zeros(3), low, high), [0.0, 0.5, 20.0])
+    np.testing.assert_allclose(
+        to_env_units(jnp.array([0.5, -0.5, -1.0]), low, high), [1.0, 0.25, 10.0]
+    )
+    batch = to_env_units(jnp.array([[-1.0, 1.0, 0.0], [1.0, -1.0, 0.5]]), low, high)
+    np.testing.assert_allclose(batch, [[-2.0, 1.0, 20.0], [2.0, 0.0, 25.0]])
