@@ -154,7 +154,10 @@ def _check_resume_flags(args: argparse.Namespace) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    try:
+        args = build_parser().parse_args(argv)
+    except SystemExit as exit_:  # --help, or a one-line argparse error
+        return int(exit_.code or 0)
     try:
         return _main(args)
     except KeyboardInterrupt:  # before the training loop's own handler is installed

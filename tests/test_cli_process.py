@@ -1,0 +1,231 @@
+"""What a user does next, each step in a fresh process: train with the CLI on 2 host
+devices, open the run with 1 device, resume and extend it elsewhere, interrupt it at any
+moment, aim a failing start at a finished run, resume past a truncated checkpoint."""
+
+import hashlib
+import json
+import os
+import random
+import shutil
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+TINY = [
+    "--total-steps", "700", "--eval-every", "100", "--set", "warmup_steps=500",
+    "--set", "eval_episodes=2", "--set", "batch_size=32", "--set", "buffer_size=1000",
+    "--set", "actor_hidden=32,32", "--set", "critic_hidden=32,32", "--no-progress",
+]  # fmt: skip
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def _env(devices: int | None, cache: str, **extra: str) -> dict[str, str]:
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("JAX_", "XLA_"))}
+    env.update(XDG_CACHE_HOME=cache, PYTHONPATH=REPO, **extra)
+    if devices is not None:
+        env["JAX_NUM_CPU_DEVICES"] = str(devices)
+    return env
+
+
+def _cli(args, cache, devices=2, **extra) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-m", "std3_jax.train", *args],
+        capture_output=True,
+        text=True,
+        env=_env(devices, cache, **extra),
+        timeout=600,
+    )
+
+
+def _python(code, cache, devices=1) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-c", code],
+        capture_output=True,
+        text=True,
+        env=_env(devices, cache),
+        timeout=600,
+    )
+
+
+def _tree_digest(path: str) -> dict[str, str]:
+    """sha256 of every file under `path` (and the set of directories)."""
+    digest = {}
+    for root, dirs, files in os.walk(path):
+        for name in dirs:
+            digest[os.path.relpath(os.path.join(root, name), path) + "/"] = "dir"
+        for name in files:
+            full = os.path.join(root, name)
+            with open(full, "rb") as f:
+                digest[os.path.relpath(full, path)] = hashlib.sha256(f.read()).hexdigest()
+    return digest
+
+
+def _error_line(result: subprocess.CompletedProcess) -> str:
+    lines = [line for line in result.stderr.splitlines() if line.strip()]
+    assert "Traceback" not in result.stderr, result.stderr
+    return lines[-1]
+
+
+@pytest.fixture(scope="module")
+def cache(tmp_path_factory) -> str:
+    return str(tmp_path_factory.mktemp("xdg_cache"))
+
+
+@pytest.fixture(scope="module")
+def finished_run(tmp_path_factory, cache) -> str:
+    """A run trained by the CLI on 2 host devices (sharded run axis)."""
+    out = str(tmp_path_factory.mktemp("runs") / "two_devices")
+    result = _cli([*TINY, "--variant", "td3,std3_c_adapt", "--seeds", "2", "--out", out], cache)
+    assert result.returncode == 0, result.stderr
+    assert "std3_c_adapt" in result.stdout  # the summary table
+    return out
+
+
+def test_a_run_trained_on_two_devices_opens_in_a_one_device_process(finished_run, cache):
+    code = f"""
+import jax, numpy as np, envs, std3_jax
+assert len(jax.devices()) == 1, jax.devices()
+policy = jax.jit(std3_jax.load_policy({finished_run!r}, variant="std3_c_adapt", seed=1))
+env = envs.make("pendulum")
+state = env.reset(jax.random.PRNGKey(0))
+for _ in range(5):
+    action = policy(state.obs)
+    assert action.shape == (1,) and abs(float(action[0])) <= 2.0
+    state = env.step(state, action)
+print("stepped", float(state.reward))
+"""
+    result = _python(code, cache, devices=1)
+    assert result.returncode == 0, result.stderr
+    assert "stepped" in result.stdout
+
+
+@pytest.mark.parametrize("devices", [1, 3])
+def test_resume_extends_the_run_on_another_device_count(finished_run, cache, tmp_path, devices):
+    run = str(tmp_path / "run")
+    shutil.copytree(finished_run, run)
+    result = _cli(["--resume", run, "--total-steps", "900", "--no-progress"], cache, devices)
+    assert result.returncode == 0, result.stderr
+    with open(os.path.join(run, "metrics.csv")) as f:
+        steps = [int(line.split(",")[0]) for line in f.readlines()[1:]]
+    assert steps == [s for s in range(600, 1000, 100) for _ in range(4)]
+    with open(os.path.join(run, "summary.json")) as f:
+        assert json.load(f)["protocol"]["total_steps"] == 900
+
+
+def test_a_finished_run_is_byte_identical_after_failed_starts(finished_run, cache, tmp_path):
+    run = str(tmp_path / "run")
+    shutil.copytree(finished_run, run)
+    before = _tree_digest(run)
+    attempts = [
+        (["--out", run, *TINY], {}, 3, "is not empty"),
+        (["--resume", run, "--set", "gamma=0.5"], {}, 2, "--set cannot change it"),
+        (["--resume", run, "--total-steps", "3000000000"], {}, 2, "total_steps must be in"),
+        (["--resume", run, "--total-steps", "600"], {}, 2, "can only extend a run"),
+        (["--resume", run, "--total-steps", "900"], {"JAX_PLATFORMS": "gpu"}, 4, "JAX could not"),
+        (["--out", run, "--overwrite", "--set", "buffer_size=1e9"], {}, 4, "GiB"),
+        (["--out", run, "--overwrite", "--set", "gamma=2"], {}, 2, "gamma must be in"),
+        (["--resume", run], {}, 0, "is already trained to 700 steps"),
+    ]
+    for args, extra, code, message in attempts:
+        result = _cli(args, cache, **extra)
+        assert result.returncode == code, (args, result.stderr)
+        assert message in result.stderr + result.stdout, (args, result.stderr)
+        assert "Traceback" not in result.stderr
+        assert _tree_digest(run) == before, args  # not one byte changed
+
+
+def test_a_truncated_newest_checkpoint_is_set_aside_and_the_run_resumes_to_the_end(
+    finished_run, cache, tmp_path
+):
+    run = str(tmp_path / "run")
+    shutil.copytree(finished_run, run)
+    newest = os.path.join(run, "checkpoints", "2")
+    for root, _, files in os.walk(newest):
+        for name in files:
+            with open(os.path.join(root, name), "r+b") as f:
+                f.truncate(os.path.getsize(os.path.join(root, name)) // 2)
+    result = _cli(["--resume", run, "--total-steps", "800", "--no-progress"], cache)
+    assert result.returncode == 0, result.stderr
+    assert "checkpoint 2 is unreadable; moved it to" in result.stdout + result.stderr
+    assert os.listdir(os.path.join(run, "corrupt_checkpoints"))
+    with open(os.path.join(run, "metrics.csv")) as f:
+        steps = [int(line.split(",")[0]) for line in f.readlines()[1:]]
+    assert steps == [s for s in (600, 700, 800) for _ in range(4)]  # chunk 2 recomputed
+
+
+def test_missing_resume_directory_and_bad_set_type_are_one_line(cache, tmp_path):
+    result = _cli(["--resume", str(tmp_path / "nothing")], cache)
+    assert result.returncode == 3
+    assert _error_line(result) == f"error: cannot resume {tmp_path / 'nothing'}: no such directory"
+    result = _cli(["--set", "fix_weight=abc", "--out", str(tmp_path / "x")], cache)
+    assert result.returncode == 2
+    assert _error_line(result) == "error: fix_weight expects a number, got 'abc'"
+    assert not (tmp_path / "x").exists()
+
+
+def _start(args, cache) -> subprocess.Popen:
+    return subprocess.Popen(
+        [sys.executable, "-m", "std3_jax.train", *args],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=_env(2, cache),
+    )
+
+
+def _wait_for(process: subprocess.Popen, text: str) -> list[str]:
+    lines = []
+    while True:
+        line = process.stderr.readline()
+        assert line, f"process ended before printing {text!r}: {lines}"
+        lines.append(line)
+        if text in line:
+            return lines
+
+
+def test_sigint_while_compiling_exits_cleanly_and_truthfully(tmp_path):
+    """Ten tries, each with an empty compile cache, interrupted at a random moment of
+    the compile (or just after it): exit code 130, no traceback, and the message says
+    exactly what is on disk."""
+    rng = random.Random(0)
+    for attempt in range(10):
+        run = str(tmp_path / f"run{attempt}")
+        process = _start([*TINY, "--out", run], str(tmp_path / f"cache{attempt}"))
+        _wait_for(process, "compiling the training program")
+        time.sleep(rng.uniform(0.0, 3.0))
+        process.send_signal(signal.SIGINT)
+        _, err = process.communicate(timeout=300)
+        assert process.returncode == 130, (attempt, err)
+        assert "Traceback" not in err and "Segmentation" not in err, err
+        message = [line for line in err.splitlines() if line.startswith("interrupted by SIGINT")]
+        assert len(message) == 1, err
+        checkpoints = os.path.join(run, "checkpoints")
+        saved = sorted(int(s) for s in os.listdir(checkpoints) if s.isdigit())
+        if "no chunk had finished, so no checkpoint was saved" in message[0]:
+            assert saved == [], (message, saved)
+        else:
+            assert f"checkpoint of chunk {saved[-1]}/2" in message[0], (message, saved)
+        with open(os.path.join(run, "config.json")) as f:
+            json.load(f)  # the run directory is readable: --resume can continue it
+
+
+def test_a_second_interrupt_exits_at_once_and_the_run_still_resumes(tmp_path, cache):
+    run = str(tmp_path / "run")
+    long_chunks = ["--total-steps", "20500", "--eval-every", "10000", *TINY[4:]]
+    process = _start([*long_chunks, "--out", run], cache)
+    _wait_for(process, "compiled in")
+    time.sleep(0.5)
+    process.send_signal(signal.SIGINT)
+    _wait_for(process, "stopping after the current chunk")
+    process.send_signal(signal.SIGINT)
+    _, err = process.communicate(timeout=60)
+    assert process.returncode == 130 and "exiting now" in err, err
+    # It did not wait for the chunk in flight (the first interrupt alone would have).
+    assert not [s for s in os.listdir(os.path.join(run, "checkpoints")) if s.isdigit()]
+    result = _cli(["--resume", run, "--no-progress"], cache)
+    assert result.returncode == 0, result.stderr
+    with open(os.path.join(run, "metrics.csv")) as f:
+        assert len(f.readlines()) == 1 + 2 * 6  # header + 2 chunks × 6 runs
