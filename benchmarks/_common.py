@@ -26,7 +26,8 @@ def setup_process(host_devices: int | None = None, *, compilation_cache: bool = 
 
     Args:
       host_devices: None: one XLA host device per core, as `python -m std3_jax.train` does
-        (`runtime.use_all_cores`); N: exactly N XLA:CPU devices.
+        (`runtime.use_all_cores`); N: exactly N XLA:CPU devices (a RuntimeError once JAX
+        has started its backend).
       compilation_cache: persist compiled programs (`runtime.enable_compilation_cache`).
         Leave it off where compile time is measured: a cache hit is not a compile.
     """
@@ -49,12 +50,15 @@ def build_config(
     changes: Mapping[str, Any] | None = None,
 ) -> TrainConfig:
     """Preset `preset` of `env`, then `changes`, `--set key=value` assignments and
-    `total_steps`, validated together. Raises ConfigError (also for `--set env=…`)."""
+    `total_steps`, validated together. Raises ConfigError, also for `--set` of `env` or of
+    what a variant sets (`regularizer`, `schedule`), as `python -m std3_jax.train` does."""
     values: dict[str, Any] = dict(changes or {})
     for assignment in assignments:
         key, value = parse_assignment(assignment)
         if key == "env":
             raise ConfigError("choose the env with --env, not --set env=…")
+        if key in ("regularizer", "schedule"):
+            raise ConfigError(f"{key} is set by the variant; choose variants with --variants")
         values[key] = value
     if total_steps is not None:
         values["total_steps"] = total_steps

@@ -39,7 +39,8 @@ def main() -> None:
     parser.add_argument("--warmup-steps", type=int, default=None)
     parser.add_argument("--eval-every", type=int, default=None)
     args = parser.parse_args()
-    _common.setup_process()  # as `python -m std3_jax.train` does
+    # One device, no cache: as when results_normalization_pendulum.jsonl was measured.
+    _common.setup_process(host_devices=1, compilation_cache=False)
     changes = {
         k: v
         for k, v in dict(warmup_steps=args.warmup_steps, eval_every=args.eval_every).items()
