@@ -17,8 +17,7 @@ from typing import Any
 import jax
 
 from std3_jax import presets, runtime
-from std3_jax.config import TrainConfig, parse_assignment
-from std3_jax.errors import ConfigError
+from std3_jax.config import TrainConfig, parse_overrides
 
 
 def setup_process(host_devices: int | None = None, *, compilation_cache: bool = True) -> None:
@@ -53,13 +52,7 @@ def build_config(
     `total_steps`, validated together. Raises ConfigError, also for `--set` of `env` or of
     what a variant sets (`regularizer`, `schedule`), as `python -m std3_jax.train` does."""
     values: dict[str, Any] = dict(changes or {})
-    for assignment in assignments:
-        key, value = parse_assignment(assignment)
-        if key == "env":
-            raise ConfigError("choose the env with --env, not --set env=…")
-        if key in ("regularizer", "schedule"):
-            raise ConfigError(f"{key} is set by the variant; choose variants with --variants")
-        values[key] = value
+    values.update(parse_overrides(assignments))
     if total_steps is not None:
         values["total_steps"] = total_steps
     config = presets.preset(env, preset)

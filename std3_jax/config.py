@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Sequence
 from typing import Any
 
 from std3_jax import schedules
@@ -378,6 +379,26 @@ def parse_assignment(assignment: str) -> tuple[str, Any]:
         return key, _parse_value(key, raw)
     except (ValueError, OverflowError):
         raise ConfigError(f"{key} expects {_expected_type(key)}, got {raw!r}") from None
+
+
+# Fields a `--set` may not change, and what to use instead.
+NOT_SETTABLE = {
+    "env": "choose the env with --env, not --set env=…",
+    "regularizer": "regularizer is set by the variant; choose variants with --variant",
+    "schedule": "schedule is set by the variant; choose variants with --variant",
+}
+
+
+def parse_overrides(assignments: Sequence[str]) -> dict[str, Any]:
+    """`--set key=value` strings → {field: typed value}; later ones win. The env and the
+    variant's fields are refused (they have their own flags)."""
+    changes: dict[str, Any] = {}
+    for assignment in assignments:
+        key, value = parse_assignment(assignment)
+        if key in NOT_SETTABLE:
+            raise ConfigError(NOT_SETTABLE[key])
+        changes[key] = value
+    return changes
 
 
 def parse_override(config: TrainConfig, assignment: str) -> TrainConfig:

@@ -92,7 +92,7 @@ def _int_flag(flag: str, raw: str | None) -> int | None:
 def resolve(args: argparse.Namespace):
     """Parse and validate a new run's flags; returns (config, variants, seeds, out)."""
     from std3_jax import presets
-    from std3_jax.config import parse_assignment
+    from std3_jax.config import parse_overrides
     from std3_jax.errors import ConfigError
     from std3_jax.experiment import MAX_RUNS
     from std3_jax.variants import parse_variants
@@ -108,13 +108,7 @@ def resolve(args: argparse.Namespace):
         changes["eval_every"] = eval_every
     if args.backend is not None:
         changes["backend"] = args.backend
-    for assignment in args.set:  # applied together, then validated once
-        key, value = parse_assignment(assignment)
-        if key == "env":
-            raise ConfigError("choose the env with --env, not --set env=…")
-        if key in ("regularizer", "schedule"):
-            raise ConfigError(f"{key} is set by the variant; choose variants with --variant")
-        changes[key] = value
+    changes.update(parse_overrides(args.set))  # applied together, then validated once
     if changes:
         config = config.replace(**changes)
     variants = parse_variants(args.variant if args.variant is not None else DEFAULT_VARIANTS)
