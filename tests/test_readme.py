@@ -1,0 +1,43 @@
+"""The README's Python API snippet runs as written in a fresh process (on a tiny budget
+and a run directory trained here)."""
+
+import os
+import re
+import subprocess
+import sys
+
+from std3_jax import experiment
+from std3_jax.config import TrainConfig
+
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+BUDGET = "total_steps=15_000, warmup_steps=5_000, eval_every=1_000"
+
+
+def _python_api_snippet() -> str:
+    with open(os.path.join(REPO, "README.md")) as f:
+        readme = f.read()
+    section = readme.split("## Python API", 1)[1]
+    return re.search(r"```python\n(.*?)```", section, re.S).group(1)
+
+
+def test_readme_python_api_snippet_runs(tmp_path):
+    snippet = _python_api_snippet()
+    assert BUDGET in snippet and '"runs/pendulum"' in snippet  # what is replaced below
+    run = str(tmp_path / "pendulum")
+    tiny = dict(batch_size=16, buffer_size=600, actor_hidden=(8,), critic_hidden=(8,))
+    config = TrainConfig(total_steps=600, warmup_steps=500, eval_every=100, **tiny)
+    experiment.run(config, "td3,std3_c_lin", 1, run, progress=False, make_plots=False)
+    code = snippet.replace(
+        BUDGET,
+        "total_steps=600, warmup_steps=500, eval_every=100, eval_episodes=1, batch_size=16,"
+        " buffer_size=600, actor_hidden=(8,), critic_hidden=(8,)",
+    ).replace('"runs/pendulum"', repr(run))
+    env = {k: v for k, v in os.environ.items() if not k.startswith("JAX_")}
+    result = subprocess.run(
+        [sys.executable, "-c", code],
+        capture_output=True,
+        text=True,
+        env={**env, "PYTHONPATH": REPO},
+        timeout=600,
+    )
+    assert result.returncode == 0, result.stderr
