@@ -258,7 +258,7 @@ def validate(config: TrainConfig) -> None:
         "reward_penalty_weight",
     ):
         _non_negative(name, getattr(config, name))
-    _in_range("ou_theta", config.ou_theta, 0.0, 1.0, " (OU damping per step)")
+    _in_range("ou_theta", config.ou_theta, 0.0, 1.0, " (the OU mean-reversion rate θ)")
     try:
         schedules.validate_fixed(config.fix_weight, name="fix_weight")
         schedules.validate_linear(

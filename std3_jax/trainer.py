@@ -59,7 +59,7 @@ class TrainState:
     buffer: buffer.ReplayBufferState
     normalizer: normalization.NormalizerState
     env_state: EnvState
-    exploration_state: jax.Array  # OU noise x_t (zeros for Gaussian noise)
+    exploration_state: jax.Array  # OU noise x_t (the last draw, unused, for Gaussian noise)
     prev_action: jax.Array  # a_{t−1} in agent units, for the reward-penalty baseline
     smoothing: SmoothingState
     hparams: HyperParams
@@ -88,6 +88,7 @@ class ChunkMetrics(NamedTuple):
     actor_loss: jax.Array
     q_value: jax.Array
     smoothness_penalty: jax.Array
+    spatial_penalty: jax.Array  # CAPS spatial term (0 unless use_spatial)
     smoothing_weight: jax.Array  # λ_s of the chunk's last actor update
     nonfinite: jax.Array  # True if any loss in the chunk was NaN/inf
 
@@ -419,6 +420,7 @@ def train_chunk(setup: TrainSetup, state: TrainState) -> tuple[TrainState, Chunk
         actor_loss=jnp.mean(per_step.actor_loss),
         q_value=jnp.mean(per_step.q_value),
         smoothness_penalty=jnp.mean(per_step.smoothness_penalty),
+        spatial_penalty=jnp.mean(per_step.spatial_penalty),
         smoothing_weight=per_step.smoothing_weight[-1],
         nonfinite=jnp.any(per_step.nonfinite),
     )

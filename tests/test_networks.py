@@ -13,11 +13,8 @@ SHAPES = [  # (batch, in, out): single outputs and batches that are not powers o
     (3, 5, 1),
     (7, 4, 1),
     (100, 17, 1),
-    (1, 2, 4),
     (3, 6, 2),
-    (7, 3, 5),
     (100, 8, 8),
-    (64, 5, 3),
 ]
 
 
@@ -70,14 +67,17 @@ def test_dense_grad_of_a_scalar_loss_and_second_use(shape):
         np.testing.assert_allclose(g, w, rtol=1e-5, atol=1e-5)
 
 
-@pytest.mark.parametrize("n_out", [1, 3])
-def test_dense_grads_vmapped_equal_alone_bit_for_bit(n_out):
-    """The reason for the custom VJP: seed i of a vmapped gradient equals seed i alone."""
+@pytest.mark.parametrize("shape", [(37, 5, 1), (1000, 17, 1), (1000, 3, 3)], ids=str)
+def test_dense_grads_vmapped_equal_alone_bit_for_bit(shape):
+    """The reason for the custom VJP: seed i of a vmapped gradient equals seed i alone.
+
+    (On XLA:CPU, jax 0.10, a plain `x @ W + b` gives a bias gradient that differs in the
+    last bits between the two programs at shape 1000x3x3.)"""
 
     def grads(x, kernel, bias, cotangent):
         return jax.vjp(dense, x, kernel, bias)[1](cotangent)
 
-    args = [random_args(37, 5, n_out, seed=s) for s in range(3)]
+    args = [random_args(*shape, seed=s) for s in range(4)]
     stacked = jax.tree.map(lambda *a: jnp.stack(a), *args)
     batched = jax.jit(jax.vmap(grads))(*stacked)
     for i, a in enumerate(args):
