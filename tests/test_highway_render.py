@@ -37,7 +37,6 @@ def test_render_state_png_and_gif(tmp_path, overtaking_episode):
     env, episode, actions = overtaking_episode
     frame = jax.tree.map(lambda x: x[-1], episode)
     render_state(env, frame, tmp_path / "frame.png")
-    render_state(env, frame, tmp_path / "whole.png", window=None)
     assert (tmp_path / "frame.png").stat().st_size > 1000
     n = render_episode_gif(env, episode, tmp_path / "episode.gif", every=10)
     assert n == 3
@@ -45,6 +44,21 @@ def test_render_state_png_and_gif(tmp_path, overtaking_episode):
 
     with Image.open(tmp_path / "episode.gif") as gif:
         assert gif.n_frames == 3
+
+
+def test_window_frames_the_agent_and_none_frames_every_vehicle(overtaking_episode):
+    env, episode, _ = overtaking_episode
+    frame = jax.tree.map(lambda x: x[-1], episode)
+    x = np.asarray(frame.vehicles.x)[np.asarray(frame.traffic.active)]
+    y = np.asarray(frame.vehicles.y)[np.asarray(frame.traffic.active)]
+    zoomed = render_state(env, frame, window=50.0).axes[0]
+    np.testing.assert_allclose(zoomed.get_xlim(), (x[0] - 50.0, x[0] + 50.0))
+    np.testing.assert_allclose(zoomed.get_ylim(), (y[0] - 17.5, y[0] + 17.5))
+    whole = render_state(env, frame, window=None).axes[0]
+    (x_lo, x_hi), (y_lo, y_hi) = whole.get_xlim(), whole.get_ylim()
+    assert np.all((x_lo < x) & (x < x_hi) & (y_lo < y) & (y < y_hi))  # every vehicle shown
+    assert x_hi - x_lo > 2 * float(np.max(np.abs(x - x[0])))  # and the road around them
+    assert len(whole.patches) == 1 + len(x)  # the road surface, one polygon per vehicle
 
 
 def test_reference_plot(tmp_path, overtaking_episode):
