@@ -112,6 +112,9 @@ def test_adaptive_weight_follows_the_roughness_estimate(rho_min, rho_max, factor
 
 
 def test_make_train_fn_equals_the_host_loop(tmp_path):
+    """Same runs, same numbers to float32 rounding: one whole-run scan on one device is a
+    different XLA program from the host loop's sharded, chunked one, so the last bits of
+    the returns may differ (measured: ≤ 3e-7 relative)."""
     out = str(tmp_path / "loop")
     experiment.run(TINY, "std3_c_adapt", 2, out, progress=False, make_plots=False)
     rows = experiment.read_metrics(os.path.join(out, "metrics.csv"))
