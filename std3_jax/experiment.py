@@ -9,7 +9,6 @@ TensorBoard or a notebook plot. A signal only sets a flag the loop reads between
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 import os
 import time
@@ -21,20 +20,34 @@ import numpy as np
 
 from std3_jax import plots, runtime, summary
 from std3_jax.config import TrainConfig
-from std3_jax.errors import NonFiniteLossError, ResourceError, RunDirError
+from std3_jax.errors import ResourceError, RunDirError
 from std3_jax.interrupts import StopFlag, wait
+from std3_jax.loop import (
+    Hook,
+    RoundReport,
+    check_finite_hook,
+    checkpoint_hook,
+    csv_hook,
+    pad_runs,
+    progress_hook,
+    train_loop,
+    unpad_runs,
+)
 from std3_jax.machine import machine_info
 from std3_jax.rundir import METRIC_COLUMNS, RunDir, RunSpec, read_metrics
-from std3_jax.trainer import RoundMetrics, TrainSetup, TrainState, init, make_setup, train_round
+from std3_jax.trainer import TrainSetup, TrainState, init, make_setup, train_round
 from std3_jax.variants import Variant, make_hyperparams, parse_variants
 
 __all__ = [
     "METRIC_COLUMNS",
+    "Hook",
+    "Interrupted",
     "Prepared",
     "RoundReport",
     "StopFlag",
     "make_spec",
     "prepare",
+    "prepare_resume",
     "read_metrics",
     "run",
     "train_loop",
@@ -108,21 +121,6 @@ def check_memory(config: TrainConfig, setup: TrainSetup, num_runs: int) -> None:
         )
 
 
-def pad_runs(tree: Any, num_padded: int) -> Any:
-    """Repeat the last run along the leading axis up to `num_padded` runs."""
-
-    def pad(x: np.ndarray) -> np.ndarray:
-        extra = num_padded - x.shape[0]
-        return x if extra == 0 else np.concatenate([x, np.repeat(x[-1:], extra, axis=0)])
-
-    return jax.tree.map(pad, tree)
-
-
-def unpad_runs(tree: Any, num_runs: int) -> Any:
-    """The first `num_runs` runs of every leaf."""
-    return jax.tree.map(lambda x: x[:num_runs], tree)
-
-
 def initial_inputs(spec: RunSpec) -> tuple[np.ndarray, Any]:
     """Unpadded PRNG keys and stacked hyperparameters of the runs, as host arrays.
 
@@ -140,131 +138,6 @@ def initial_inputs(spec: RunSpec) -> tuple[np.ndarray, Any]:
 
 class Interrupted(Exception):
     """Training stopped on a signal; the message says what was saved."""
-
-
-# ----- the loop and its hooks ---------------------------------------------------------------
-@dataclasses.dataclass(frozen=True)
-class RoundReport:
-    """What the loop hands each hook after a round."""
-
-    chunk: int  # rounds done so far (1-based)
-    step: int  # env steps per run at the end of the round
-    metrics: RoundMetrics  # host arrays, padding runs removed
-    rows: list[dict[str, Any]]  # one metrics.csv row per run
-    state: TrainState  # on device, padded run axis; hooks must not keep it
-
-
-Hook = Callable[[RoundReport], None]
-
-
-def metrics_rows(spec: RunSpec, step: int, metrics: RoundMetrics) -> list[dict[str, Any]]:
-    """One metrics.csv row per run of the spec."""
-    ev, tr = metrics.eval, metrics.train
-    return [
-        {
-            "step": step,
-            "variant": variant,
-            "seed": seed,
-            "eval_return": float(ev.episode_return[i]),
-            "eval_reward_per_step": float(ev.reward_per_step[i]),
-            "eval_roughness": float(ev.roughness[i]),
-            "eval_smoothness": float(ev.smoothness[i]),
-            "smoothing_weight": float(ev.smoothing_weight[i]),
-            "eval_fft_smoothness": float(ev.fft_smoothness[i]),
-            "critic_loss": float(tr.critic_loss[i]),
-            "actor_loss": float(tr.actor_loss[i]),
-        }
-        for i, (variant, seed) in enumerate(spec.runs)
-    ]
-
-
-def check_finite_hook(spec: RunSpec) -> Hook:
-    """Stop with the step, variant and seed when a loss became NaN or inf."""
-
-    def hook(report: RoundReport) -> None:
-        bad = np.flatnonzero(np.asarray(report.metrics.train.nonfinite))
-        if bad.size:
-            who = ", ".join(f"{spec.runs[i][0]} seed {spec.runs[i][1]}" for i in bad)
-            raise NonFiniteLossError(
-                f"non-finite loss in the chunk ending at env step {report.step}: {who}"
-            )
-
-    return hook
-
-
-def csv_hook(run_dir: RunDir) -> Hook:
-    def hook(report: RoundReport) -> None:
-        run_dir.append_metrics(report.rows)
-
-    return hook
-
-
-def checkpoint_hook(store: Any, spec: RunSpec, saved: list[int]) -> Hook:
-    """Checkpoint every round (unpadded host arrays); `saved` records the chunks saved."""
-    num_runs = len(spec.runs)
-    fingerprint = spec.fingerprint()
-
-    def hook(report: RoundReport) -> None:
-        store.save(report.chunk, unpad_runs(report.state, num_runs), fingerprint)
-        saved.append(report.chunk)
-
-    return hook
-
-
-def progress_hook(spec: RunSpec, first_chunk: int) -> tuple[Hook, Callable[[], None]]:
-    """A tqdm bar over the rounds with each variant's mean return; (hook, close)."""
-    from tqdm.auto import tqdm
-
-    bar = tqdm(
-        total=spec.config.num_chunks,
-        initial=first_chunk,
-        desc=f"{spec.config.env} × {len(spec.runs)} runs",
-        unit="chunk",
-    )
-
-    def hook(report: RoundReport) -> None:
-        means = {
-            v: np.mean([r["eval_return"] for r in report.rows if r["variant"] == v])
-            for v in spec.variant_names
-        }
-        bar.set_postfix({k: f"{x:.0f}" for k, x in means.items()})
-        bar.update(1)
-
-    return hook, bar.close
-
-
-def train_loop(
-    round_fn: Callable[[TrainState], tuple[TrainState, RoundMetrics]],
-    state: TrainState,
-    spec: RunSpec,
-    first_chunk: int,
-    last_chunk: int,
-    hooks: Sequence[Hook],
-    stop: StopFlag | None = None,
-) -> tuple[TrainState, int]:
-    """Run rounds `first_chunk + 1 … last_chunk`, calling every hook after each.
-
-    Returns (state, chunks done). Stops early, with the chunks done so far, when `stop`
-    is set; the caller says what that means.
-    """
-    config = spec.config
-    num_runs = len(spec.runs)
-    chunk = first_chunk
-    while chunk < last_chunk and not (stop and stop.requested):
-        state, metrics = round_fn(state)  # dispatched; the device works on
-        chunk += 1
-        metrics = unpad_runs(wait(jax.device_get, metrics), num_runs)
-        step = config.warmup_steps + chunk * config.eval_every
-        report = RoundReport(chunk, step, metrics, metrics_rows(spec, step, metrics), state)
-        with stop.critical() if stop else _nothing():
-            for hook in hooks:
-                hook(report)
-    return state, chunk
-
-
-@contextlib.contextmanager
-def _nothing() -> Any:
-    yield
 
 
 # ----- a whole run --------------------------------------------------------------------------

@@ -1,0 +1,164 @@
+"""The host loop: `train_loop` calls the jitted round and hands each round's report to
+its hooks, brax's `progress_fn` idea. The CSV writer, the checkpointer, the NaN check and
+the progress bar are hooks; so can be TensorBoard or a notebook plot:
+
+    def hook(report: RoundReport) -> None:
+        print(report.step, report.metrics.eval.episode_return)
+
+The loop only dispatches, waits and calls hooks: no host callback runs inside the jitted
+code, and a signal (see `interrupts`) is read between rounds.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import jax
+import numpy as np
+
+from std3_jax.errors import NonFiniteLossError
+from std3_jax.interrupts import StopFlag, wait
+from std3_jax.rundir import RunDir, RunSpec
+from std3_jax.trainer import RoundMetrics, TrainState
+
+
+def pad_runs(tree: Any, num_padded: int) -> Any:
+    """Repeat the last run along the leading axis up to `num_padded` runs."""
+
+    def pad(x: np.ndarray) -> np.ndarray:
+        extra = num_padded - x.shape[0]
+        return x if extra == 0 else np.concatenate([x, np.repeat(x[-1:], extra, axis=0)])
+
+    return jax.tree.map(pad, tree)
+
+
+def unpad_runs(tree: Any, num_runs: int) -> Any:
+    """The first `num_runs` runs of every leaf."""
+    return jax.tree.map(lambda x: x[:num_runs], tree)
+
+
+@dataclasses.dataclass(frozen=True)
+class RoundReport:
+    """What the loop hands each hook after a round."""
+
+    chunk: int  # rounds done so far (1-based)
+    step: int  # env steps per run at the end of the round
+    metrics: RoundMetrics  # host arrays, padding runs removed
+    rows: list[dict[str, Any]]  # one metrics.csv row per run
+    state: TrainState  # on device, padded run axis; hooks must not keep it
+
+
+Hook = Callable[[RoundReport], None]
+
+
+def metrics_rows(spec: RunSpec, step: int, metrics: RoundMetrics) -> list[dict[str, Any]]:
+    """One metrics.csv row per run of the spec."""
+    ev, tr = metrics.eval, metrics.train
+    return [
+        {
+            "step": step,
+            "variant": variant,
+            "seed": seed,
+            "eval_return": float(ev.episode_return[i]),
+            "eval_reward_per_step": float(ev.reward_per_step[i]),
+            "eval_roughness": float(ev.roughness[i]),
+            "eval_smoothness": float(ev.smoothness[i]),
+            "smoothing_weight": float(ev.smoothing_weight[i]),
+            "eval_fft_smoothness": float(ev.fft_smoothness[i]),
+            "critic_loss": float(tr.critic_loss[i]),
+            "actor_loss": float(tr.actor_loss[i]),
+        }
+        for i, (variant, seed) in enumerate(spec.runs)
+    ]
+
+
+def check_finite_hook(spec: RunSpec) -> Hook:
+    """Stop with the step, variant and seed when a loss became NaN or inf."""
+
+    def hook(report: RoundReport) -> None:
+        bad = np.flatnonzero(np.asarray(report.metrics.train.nonfinite))
+        if bad.size:
+            who = ", ".join(f"{spec.runs[i][0]} seed {spec.runs[i][1]}" for i in bad)
+            raise NonFiniteLossError(
+                f"non-finite loss in the chunk ending at env step {report.step}: {who}"
+            )
+
+    return hook
+
+
+def csv_hook(run_dir: RunDir) -> Hook:
+    def hook(report: RoundReport) -> None:
+        run_dir.append_metrics(report.rows)
+
+    return hook
+
+
+def checkpoint_hook(store: Any, spec: RunSpec, saved: list[int]) -> Hook:
+    """Checkpoint every round (unpadded host arrays); `saved` records the chunks saved."""
+    num_runs = len(spec.runs)
+    fingerprint = spec.fingerprint()
+
+    def hook(report: RoundReport) -> None:
+        store.save(report.chunk, unpad_runs(report.state, num_runs), fingerprint)
+        saved.append(report.chunk)
+
+    return hook
+
+
+def progress_hook(spec: RunSpec, first_chunk: int) -> tuple[Hook, Callable[[], None]]:
+    """A tqdm bar over the rounds with each variant's mean return; (hook, close)."""
+    from tqdm.auto import tqdm
+
+    bar = tqdm(
+        total=spec.config.num_chunks,
+        initial=first_chunk,
+        desc=f"{spec.config.env} × {len(spec.runs)} runs",
+        unit="chunk",
+    )
+
+    def hook(report: RoundReport) -> None:
+        means = {
+            v: np.mean([r["eval_return"] for r in report.rows if r["variant"] == v])
+            for v in spec.variant_names
+        }
+        bar.set_postfix({k: f"{x:.0f}" for k, x in means.items()})
+        bar.update(1)
+
+    return hook, bar.close
+
+
+def train_loop(
+    round_fn: Callable[[TrainState], tuple[TrainState, RoundMetrics]],
+    state: TrainState,
+    spec: RunSpec,
+    first_chunk: int,
+    last_chunk: int,
+    hooks: Sequence[Hook],
+    stop: StopFlag | None = None,
+) -> tuple[TrainState, int]:
+    """Run rounds `first_chunk + 1 … last_chunk`, calling every hook after each.
+
+    Returns (state, chunks done). Stops early, with the chunks done so far, when `stop`
+    is set; the caller says what that means.
+    """
+    config = spec.config
+    num_runs = len(spec.runs)
+    chunk = first_chunk
+    while chunk < last_chunk and not (stop and stop.requested):
+        state, metrics = round_fn(state)  # dispatched; the device works on
+        chunk += 1
+        metrics = unpad_runs(wait(jax.device_get, metrics), num_runs)
+        step = config.warmup_steps + chunk * config.eval_every
+        report = RoundReport(chunk, step, metrics, metrics_rows(spec, step, metrics), state)
+        with stop.critical() if stop else _nothing():
+            for hook in hooks:
+                hook(report)
+    return state, chunk
+
+
+@contextlib.contextmanager
+def _nothing() -> Any:
+    yield
