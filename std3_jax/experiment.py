@@ -20,7 +20,7 @@ import numpy as np
 
 from std3_jax import plots, runtime, summary
 from std3_jax.config import TrainConfig
-from std3_jax.errors import ResourceError, RunDirError
+from std3_jax.errors import ConfigError, ResourceError, RunDirError
 from std3_jax.interrupts import StopFlag, wait
 from std3_jax.loop import (
     Hook,
@@ -66,10 +66,10 @@ def make_spec(
 ) -> RunSpec:
     """Check the variants and seed count against `config` and record the env's facts."""
     if isinstance(seeds, bool) or not isinstance(seeds, int) or not 1 <= seeds <= MAX_RUNS:
-        raise_config(f"seeds must be an integer in [1, {MAX_RUNS}], got {seeds!r}")
+        raise ConfigError(f"seeds must be an integer in [1, {MAX_RUNS}], got {seeds!r}")
     parsed: tuple[Variant, ...] = parse_variants(variants)
     if len(parsed) * seeds > MAX_RUNS:
-        raise_config(f"{len(parsed)} variants × {seeds} seeds is more than {MAX_RUNS} runs")
+        raise ConfigError(f"{len(parsed)} variants × {seeds} seeds is more than {MAX_RUNS} runs")
     for variant in parsed:
         variant.apply(config)  # a variant the static switches cannot train is an error now
     setup = setup or make_setup(config)
@@ -83,12 +83,6 @@ def make_spec(
         "episode_length": info.episode_length,
     }
     return RunSpec(config, parsed, tuple(range(first_seed, first_seed + seeds)), env)
-
-
-def raise_config(message: str) -> None:
-    from std3_jax.errors import ConfigError
-
-    raise ConfigError(message)
 
 
 def memory_estimate_bytes(config: TrainConfig, setup: TrainSetup, num_runs: int) -> int:
@@ -108,10 +102,12 @@ def memory_estimate_bytes(config: TrainConfig, setup: TrainSetup, num_runs: int)
     return 2 * num_runs * (buffer_bytes + params_bytes)
 
 
-def check_memory(config: TrainConfig, setup: TrainSetup, num_runs: int) -> None:
+def check_memory(
+    config: TrainConfig, setup: TrainSetup, num_runs: int, devices: Sequence[jax.Device]
+) -> None:
     """A ResourceError, naming the fields that size it, when the state cannot fit."""
     need = memory_estimate_bytes(config, setup, num_runs)
-    have = runtime.available_memory_bytes()
+    have = runtime.available_memory_bytes(devices)
     if have is not None and need > have:
         raise ResourceError(
             f"{num_runs} runs need about {need / 2**30:.1f} GiB for their buffers and networks "
@@ -171,7 +167,7 @@ def prepare(
     devices = runtime.start_devices()
     setup = make_setup(config)
     spec = make_spec(config, variants, seeds, setup)
-    check_memory(config, setup, runtime.padded_run_count(len(spec.runs), len(devices)))
+    check_memory(config, setup, runtime.padded_run_count(len(spec.runs), len(devices)), devices)
     return Prepared(run_dir, spec, setup, devices, resume=False, overwrite=overwrite)
 
 
@@ -182,7 +178,7 @@ def prepare_resume(out_dir: str, total_steps: int | None = None) -> Prepared:
     spec = run_dir.read_spec()
     if total_steps is not None and total_steps != spec.config.total_steps:
         if total_steps < spec.config.total_steps:
-            raise_config(
+            raise ConfigError(
                 f"--total-steps {total_steps} is less than the run's total_steps "
                 f"{spec.config.total_steps}; a resume can only extend a run"
             )
@@ -195,7 +191,8 @@ def prepare_resume(out_dir: str, total_steps: int | None = None) -> Prepared:
             f"{run_dir.file('config.json')} does not match this version's env "
             f"{spec.config.env!r}: recorded {spec.env}, built {recorded.env}"
         )
-    check_memory(spec.config, setup, runtime.padded_run_count(len(spec.runs), len(devices)))
+    num_padded = runtime.padded_run_count(len(spec.runs), len(devices))
+    check_memory(spec.config, setup, num_padded, devices)
     return Prepared(run_dir, spec, setup, devices, resume=True, overwrite=False)
 
 
@@ -247,7 +244,7 @@ def run(
             prepared = prepare_resume(out_dir, total_steps)
         else:
             if config is None:
-                raise_config("run() needs a config unless resume=True")
+                raise ConfigError("run() needs a config unless resume=True")
             prepared = prepare(config, variants, seeds, out_dir, overwrite=overwrite)
     stop = StopFlag()
     with stop.installed():

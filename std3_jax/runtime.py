@@ -69,8 +69,14 @@ def run_sharding(devices: Sequence[jax.Device]) -> jax.sharding.Sharding:
     return jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("runs"))
 
 
-def available_memory_bytes() -> int | None:
-    """Memory this process may still use: MemAvailable, or the cgroup limit if lower."""
+def available_memory_bytes(devices: Sequence[jax.Device] = ()) -> int | None:
+    """Memory the training state may use: on accelerators the devices' own memory (their
+    `memory_stats()` limit, summed); on CPU MemAvailable, or the cgroup limit if lower."""
+    accelerators = [d for d in devices if d.platform != "cpu"]
+    if accelerators:
+        limits = [(d.memory_stats() or {}).get("bytes_limit") for d in accelerators]
+        if all(limits):
+            return int(sum(limits))
     available = None
     try:
         with open("/proc/meminfo") as f:
