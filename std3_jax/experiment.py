@@ -396,16 +396,12 @@ def finish(
     """Write the final policies, summary.json and the plots (`last_eval`: the last round's
     `EvalMetrics`, for the action-trace plot)."""
     num_runs = len(spec.runs)
-    run_dir.save_policy(
-        unpad_runs(
-            {
-                "actor_params": state.actor_params,
-                "obs_mean": state.normalizer.obs_rms.mean,
-                "obs_var": state.normalizer.obs_rms.var,
-            },
-            num_runs,
-        )
-    )
+    policy = {
+        "actor_params": state.actor_params,
+        "obs_mean": state.normalizer.obs_rms.mean,
+        "obs_var": state.normalizer.obs_rms.var,
+    }
+    run_dir.save_policy(unpad_runs(jax.device_get(policy), num_runs))
     rows = run_dir.read_metrics()
     result = summary.summarize(
         rows,

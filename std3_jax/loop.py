@@ -102,7 +102,10 @@ def checkpoint_hook(store: Any, spec: RunSpec, saved: list[int]) -> Hook:
     fingerprint = spec.fingerprint()
 
     def hook(report: RoundReport) -> None:
-        store.save(report.chunk, unpad_runs(report.state, num_runs), fingerprint)
+        # To the host first, then drop the padding runs: slicing on device dispatches a
+        # small program per leaf.
+        host_state = unpad_runs(wait(jax.device_get, report.state), num_runs)
+        store.save(report.chunk, host_state, fingerprint)
         saved.append(report.chunk)
 
     return hook
