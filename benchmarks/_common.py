@@ -18,6 +18,7 @@ import jax
 
 from std3_jax import presets, runtime
 from std3_jax.config import TrainConfig, parse_overrides
+from std3_jax.variants import parse_variants, with_default_smoothing
 
 
 def setup_process(host_devices: int | None = None, *, compilation_cache: bool = True) -> None:
@@ -47,12 +48,16 @@ def build_config(
     preset: str = "quick",
     total_steps: int | None = None,
     changes: Mapping[str, Any] | None = None,
+    variants: str | None = None,
 ) -> TrainConfig:
     """Preset `preset` of `env`, then `changes`, `--set key=value` assignments and
-    `total_steps`, validated together. Raises ConfigError, also for `--set` of `env` or of
+    `total_steps`, validated together; with `variants`, `use_smoothing` defaults as in the
+    CLI (off when every variant is td3). Raises ConfigError, also for `--set` of `env` or of
     what a variant sets (`regularizer`, `schedule`), as `python -m std3_jax.train` does."""
     values: dict[str, Any] = dict(changes or {})
     values.update(parse_overrides(assignments))
+    if variants is not None:  # as the CLI: only td3 compiles plain TD3
+        values = with_default_smoothing(values, parse_variants(variants))
     if total_steps is not None:
         values["total_steps"] = total_steps
     config = presets.preset(env, preset)

@@ -63,7 +63,9 @@ def main() -> None:
     _common.setup_process()  # as `python -m std3_jax.train` does
     backends = [None if b == "default" else b for b in args.backends.split(",")]
     try:
-        base = _common.build_config(args.env, args.set, total_steps=args.total_steps)
+        base = _common.build_config(
+            args.env, args.set, total_steps=args.total_steps, variants=args.variants
+        )
         configs = [base.replace(backend=b) for b in backends]  # all checked before training
     except ConfigError as err:
         parser.error(str(err))

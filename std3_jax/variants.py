@@ -144,6 +144,14 @@ def uses_smoothing(variants: Sequence[Variant]) -> bool:
     return any(v.regularizer != "none" for v in variants)
 
 
+def with_default_smoothing(changes: dict[str, Any], variants: Sequence[Variant]) -> dict[str, Any]:
+    """`changes` with `use_smoothing` defaulted from the variants: a set of only `td3`
+    compiles plain TD3 (no μ(s_{t+1}) pass), unless `use_smoothing` is given."""
+    if "use_smoothing" in changes:
+        return changes
+    return {**changes, "use_smoothing": uses_smoothing(variants)}
+
+
 def as_numpy(hp: HyperParams) -> dict[str, np.ndarray]:
     """Plain numpy dict of the hyperparameters (for logs)."""
     return {name: np.asarray(getattr(hp, name)) for name in _NAMES}

@@ -199,6 +199,20 @@ def test_backend_flag_reaches_the_env():
     assert parse_override(config, "backend=none").backend is None
 
 
+@pytest.mark.parametrize(
+    "argv, compiled",
+    [
+        (["--variant", "td3"], False),  # plain TD3: no μ(s_{t+1}) pass
+        (["--variant", "td3", "--set", "use_smoothing=true"], True),  # as asked
+        (["--variant", "td3,std3_c_lin"], True),
+        (["--variant", "std3_s_fix"], True),
+    ],
+)
+def test_use_smoothing_defaults_from_the_variants(argv, compiled):
+    config, *_ = train.resolve(train.build_parser().parse_args(argv))
+    assert config.use_smoothing is compiled
+
+
 def test_the_flags_of_a_new_run_reach_its_config():
     args = train.build_parser().parse_args(
         ["--env", "mountain_car_continuous", "--preset", "paper", "--seeds", "2"]
