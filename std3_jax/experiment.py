@@ -206,8 +206,8 @@ def run(
     overwrite: bool = False,
     total_steps: int | None = None,
     progress: bool = True,
-    summary_best: int = 5,
-    summary_last_fraction: float = 0.2,
+    summary_best: int | None = None,
+    summary_last_fraction: float | None = None,
     make_plots: bool = True,
     max_chunks: int | None = None,
     hooks: Sequence[Hook] = (),
@@ -226,7 +226,8 @@ def run(
         refused).
       total_steps: with `resume`, extend the run to this many steps.
       progress: show a progress bar over the rounds.
-      summary_best, summary_last_fraction: B and T_B/T_M of the summary protocol.
+      summary_best, summary_last_fraction: B and T_B/T_M of the summary protocol (sec. 5);
+        None: the env's default (`summary.default_protocol`).
       make_plots: write the PNG plots.
       max_chunks: stop (checkpointed, resumable) after this many chunks in total.
       hooks: extra `hook(report)` callables, called after the built-in ones every round.
@@ -246,6 +247,13 @@ def run(
             if config is None:
                 raise ConfigError("run() needs a config unless resume=True")
             prepared = prepare(config, variants, seeds, out_dir, overwrite=overwrite)
+    default_best, default_last = summary.default_protocol(prepared.spec.config.env)
+    summary_best = default_best if summary_best is None else summary_best
+    summary_last_fraction = default_last if summary_last_fraction is None else summary_last_fraction
+    try:
+        summary.validate_protocol(summary_best, summary_last_fraction)
+    except ValueError as err:
+        raise ConfigError(str(err)) from None
     stop = StopFlag()
     with stop.installed():
         return _run(

@@ -7,15 +7,41 @@ from typing import Any
 
 import numpy as np
 
+# metrics.csv column → summary name, for every pooled metric.
+POOLED = {
+    "eval_reward_per_step": "reward_per_step",  # R̃_π of eq. (7): the ranking metric
+    "eval_return": "return",
+    "eval_roughness": "roughness",  # ρ̃_π of eq. (7)
+    "eval_smoothness": "smoothness",  # s̃ (sec. 5.3)
+    "eval_fft_smoothness": "fft_smoothness",  # CAPS Sm
+}
+# (B, T_B / T_M) of sec. 5: the highway experiments use 20 evaluations in the last half.
+DEFAULT_PROTOCOL = (5, 0.2)
+HIGHWAY_PROTOCOL = (20, 0.5)
+
+
+def default_protocol(env: str) -> tuple[int, float]:
+    """The paper's (B, T_B / T_M) for `env`: (20, 0.5) on highway, (5, 0.2) elsewhere."""
+    return HIGHWAY_PROTOCOL if env.startswith("highway") else DEFAULT_PROTOCOL
+
+
+def validate_protocol(best: int, last_fraction: float) -> None:
+    """Raise ValueError unless B is a positive integer and T_B / T_M ∈ (0, 1]."""
+    if isinstance(best, bool) or not isinstance(best, int) or best < 1:
+        raise ValueError(f"--summary-best (B) must be a positive integer, got {best!r}")
+    if not 0.0 < last_fraction <= 1.0:
+        raise ValueError(f"--summary-last (T_B / T_M) must be in (0, 1], got {last_fraction!r}")
+
 
 def best_evaluations(
-    steps: np.ndarray, returns: np.ndarray, total_steps: int, best: int, last_fraction: float
+    steps: np.ndarray, performance: np.ndarray, total_steps: int, best: int, last_fraction: float
 ) -> np.ndarray:
-    """Indices of the `best` evaluations by return within the last `last_fraction` of training.
+    """Indices of the `best` evaluations by `performance` within the last `last_fraction`
+    of training (sec. 5: ranked by the average performance R̃_π only).
 
     Args:
       steps: [K] env step of each evaluation.
-      returns: [K] mean evaluation return R at each evaluation.
+      performance: [K] the ranking metric, R̃_π (reward per step, eq. 7).
       total_steps: the run's total env steps T_M.
       best: B (5 in the paper, 20 on highway).
       last_fraction: T_B / T_M (0.2 in the paper, 0.5 on highway).
@@ -23,7 +49,7 @@ def best_evaluations(
     window = np.flatnonzero(steps > (1.0 - last_fraction) * total_steps - 1e-9)
     if window.size == 0:  # a run shorter than one window keeps its last evaluation
         window = np.array([len(steps) - 1])
-    order = np.argsort(-returns[window], kind="stable")
+    order = np.argsort(-performance[window], kind="stable")
     return window[order[:best]]
 
 
@@ -35,52 +61,62 @@ def summarize(
     best: int = 5,
     last_fraction: float = 0.2,
 ) -> dict[str, Any]:
-    """Pool each variant's B best late evaluations over seeds; report mean ± std and % vs TD3.
+    """The paper's summary of a run set (sec. 5, Table 2).
 
-    `rows` are metrics.csv rows (dicts with step, variant, seed, eval_return,
-    eval_roughness, ...). Returns a JSON-friendly dict with, per variant, the pooled
-    statistics, the % change of the means relative to TD3 (when TD3 is among the
-    variants), the median over seeds of each seed's pooled return, and per-seed finals.
+    Per seed, the B best evaluations by R̃_π within the last T_B of training; pooled over
+    seeds, mean ± std of R̃_π, return, ρ̃_π, s̃ and the FFT score, and each mean's % change
+    relative to TD3's (when TD3 is among the variants). Also the median over seeds of each
+    seed's pooled return, and per-seed finals. `rows` are metrics.csv rows.
     """
+    validate_protocol(best, last_fraction)
     out: dict[str, Any] = {
-        "protocol": {"best": best, "last_fraction": last_fraction, "total_steps": total_steps},
+        "protocol": {
+            "best": best,
+            "last_fraction": last_fraction,
+            "total_steps": total_steps,
+            "ranked_by": "eval_reward_per_step",
+        },
         "variants": {},
     }
     for variant in variants:
-        pooled_return, pooled_rough, per_seed = [], [], {}
+        pooled: dict[str, list[float]] = {name: [] for name in POOLED.values()}
+        per_seed = {}
         for seed in seeds:
             mine = [r for r in rows if r["variant"] == variant and int(r["seed"]) == seed]
             if not mine:
                 continue
             steps = np.array([float(r["step"]) for r in mine])
-            rets = np.array([float(r["eval_return"]) for r in mine])
-            rough = np.array([float(r["eval_roughness"]) for r in mine])
-            idx = best_evaluations(steps, rets, total_steps, best, last_fraction)
-            pooled_return.extend(rets[idx])
-            pooled_rough.extend(rough[idx])
+            values = {
+                name: np.array([float(r[column]) for r in mine]) for column, name in POOLED.items()
+            }
+            idx = best_evaluations(
+                steps, values["reward_per_step"], total_steps, best, last_fraction
+            )
+            for name, series in values.items():
+                pooled[name].extend(series[idx])
             per_seed[str(seed)] = {
-                "best_return_mean": float(np.mean(rets[idx])),
-                "best_roughness_mean": float(np.mean(rough[idx])),
-                "final_return": float(rets[-1]),
-                "final_roughness": float(rough[-1]),
+                "best_return_mean": float(np.mean(values["return"][idx])),
+                "best_reward_per_step_mean": float(np.mean(values["reward_per_step"][idx])),
+                "best_roughness_mean": float(np.mean(values["roughness"][idx])),
+                "final_return": float(values["return"][-1]),
+                "final_roughness": float(values["roughness"][-1]),
                 "final_step": int(steps[-1]),
             }
-        if not pooled_return:
+        if not per_seed:
             continue
+        stats: dict[str, Any] = {}
+        for name, points in pooled.items():
+            stats[f"{name}_mean"] = float(np.mean(points))
+            stats[f"{name}_std"] = float(np.std(points))
         seed_returns = [v["best_return_mean"] for v in per_seed.values()]
-        out["variants"][variant] = {
-            "return_mean": float(np.mean(pooled_return)),
-            "return_std": float(np.std(pooled_return)),
-            "roughness_mean": float(np.mean(pooled_rough)),
-            "roughness_std": float(np.std(pooled_rough)),
-            "median_seed_return": float(np.median(seed_returns)),
-            "num_points": len(pooled_return),
-            "per_seed": per_seed,
-        }
+        stats["median_seed_return"] = float(np.median(seed_returns))
+        stats["num_points"] = len(pooled["return"])
+        stats["per_seed"] = per_seed
+        out["variants"][variant] = stats
     reference = out["variants"].get("td3")
     if reference is not None:
         for stats in out["variants"].values():
-            for metric in ("return", "roughness"):
+            for metric in POOLED.values():
                 base = reference[f"{metric}_mean"]
                 stats[f"{metric}_change_pct"] = (
                     100.0 * (stats[f"{metric}_mean"] - base) / abs(base) if base else float("nan")
@@ -95,7 +131,8 @@ def format_table(summary: dict[str, Any], env: str) -> str:
     """A paper-style table: return and roughness (mean ± std) with % change vs TD3."""
     lines = [
         f"{env}: best {summary['protocol']['best']} evaluations in the last "
-        f"{summary['protocol']['last_fraction']:.0%} of training, pooled over seeds",
+        f"{summary['protocol']['last_fraction']:.0%} of training (ranked by reward per step), "
+        "pooled over seeds",
         f"{'variant':<14} {'return':>20} {'Δ vs TD3':>10} {'roughness':>22} {'Δ vs TD3':>10}",
     ]
     for name, s in summary["variants"].items():

@@ -70,6 +70,18 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="KEY=VALUE",
         help="override any TrainConfig field (repeatable)",
     )
+    parser.add_argument(
+        "--summary-best",
+        default=None,
+        metavar="B",
+        help="evaluations per seed in the summary (default 5; highway 20)",
+    )
+    parser.add_argument(
+        "--summary-last",
+        default=None,
+        metavar="FRACTION",
+        help="last fraction T_B/T_M of training they are taken from (default 0.2; highway 0.5)",
+    )
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     return parser
 
@@ -86,6 +98,20 @@ def _int_flag(flag: str, raw: str | None) -> int | None:
         raise ConfigError(f"{flag} expects an integer, got {raw!r}") from None
     if value <= 0:
         raise ConfigError(f"{flag} must be a positive integer, got {raw}")
+    return value
+
+
+def _fraction_flag(flag: str, raw: str | None) -> float | None:
+    from std3_jax.errors import ConfigError
+
+    if raw is None:
+        return None
+    try:
+        value = float(raw)
+    except ValueError:
+        raise ConfigError(f"{flag} expects a number in (0, 1], got {raw!r}") from None
+    if not 0.0 < value <= 1.0:
+        raise ConfigError(f"{flag} must be in (0, 1], got {raw}")
     return value
 
 
@@ -166,13 +192,15 @@ def _main(args: argparse.Namespace) -> int:
         print(message, file=sys.stderr, flush=True)
 
     try:
+        best = _int_flag("--summary-best", args.summary_best)
+        last = _fraction_flag("--summary-last", args.summary_last)
         runtime.use_all_cores()
         runtime.enable_compilation_cache()
 
         if args.resume is not None:
             if not args.resume.strip():
                 raise ConfigError("--resume must be a non-empty path")
-            _check_resume_flags(args)
+            _check_resume_flags(args)  # --summary-* may change: they only read metrics.csv
             total_steps = _int_flag("--total-steps", args.total_steps)
             prepared = experiment.prepare_resume(args.resume, total_steps)
         else:
@@ -188,7 +216,13 @@ def _main(args: argparse.Namespace) -> int:
             flush=True,
         )
         t0 = time.time()
-        result = experiment.run(prepared=prepared, progress=not args.no_progress, log=log)
+        result = experiment.run(
+            prepared=prepared,
+            progress=not args.no_progress,
+            log=log,
+            summary_best=best,
+            summary_last_fraction=last,
+        )
     except experiment.Interrupted as err:
         print(f"\n{err}", file=sys.stderr)
         return EXIT_INTERRUPTED
