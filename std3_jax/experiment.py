@@ -34,7 +34,7 @@ from std3_jax.loop import (
     unpad_runs,
 )
 from std3_jax.machine import machine_info
-from std3_jax.rundir import METRIC_COLUMNS, RunDir, RunSpec, read_metrics
+from std3_jax.rundir import METRIC_COLUMNS, CheckpointStore, RunDir, RunSpec, read_metrics
 from std3_jax.trainer import TrainSetup, TrainState, init, make_setup, train_round
 from std3_jax.variants import Variant, make_hyperparams, parse_variants
 
@@ -167,8 +167,9 @@ def prepare(
     devices = runtime.start_devices()
     setup = make_setup(config)
     spec = make_spec(config, variants, seeds, setup)
-    check_memory(config, setup, runtime.padded_run_count(len(spec.runs), len(devices)), devices)
-    return Prepared(run_dir, spec, setup, devices, resume=False, overwrite=overwrite)
+    prepared = Prepared(run_dir, spec, setup, devices, resume=False, overwrite=overwrite)
+    check_memory(config, setup, prepared.num_padded, devices)
+    return prepared
 
 
 def prepare_resume(out_dir: str, total_steps: int | None = None) -> Prepared:
@@ -191,9 +192,9 @@ def prepare_resume(out_dir: str, total_steps: int | None = None) -> Prepared:
             f"{run_dir.file('config.json')} does not match this version's env "
             f"{spec.config.env!r}: recorded {spec.env}, built {recorded.env}"
         )
-    num_padded = runtime.padded_run_count(len(spec.runs), len(devices))
-    check_memory(spec.config, setup, num_padded, devices)
-    return Prepared(run_dir, spec, setup, devices, resume=True, overwrite=False)
+    prepared = Prepared(run_dir, spec, setup, devices, resume=True, overwrite=False)
+    check_memory(spec.config, setup, prepared.num_padded, devices)
+    return prepared
 
 
 def run(
@@ -288,7 +289,6 @@ def _run(
     keys, hparams = jax.device_put(pad_runs((keys, hparams), prepared.num_padded), sharding)
     vmapped_init = jax.jit(jax.vmap(lambda k, h: init(setup, k, h)), out_shardings=sharding)
 
-    store = None
     first_chunk, state = 0, None
     if prepared.resume:
         store = run_dir.checkpoints()
@@ -320,15 +320,13 @@ def _run(
             run_dir.write_spec(spec)
         store = run_dir.checkpoints()
 
-    saved: list[int] = [first_chunk] if first_chunk else []
-    last_eval: list[Any] = [None]
     t0 = time.time()
     close_bar = None
     try:
         # Nothing in flight is worth finishing until training starts: exit at once.
-        stop.exit_message = _saved_message(run_dir, saved, spec)
+        stop.exit_message = _saved_message(run_dir, store, spec)
         if stop.requested:
-            raise _stopped(stop, run_dir, saved, spec)
+            raise _stopped(stop, run_dir, store, spec)
         if state is None:
             log(f"warm-up: {config.warmup_steps} random steps × {num_runs} runs …")
             state = wait(lambda: jax.block_until_ready(vmapped_init(keys, hparams)))
@@ -346,17 +344,16 @@ def _run(
         hooks: list[Hook] = [
             check_finite_hook(spec),
             csv_hook(run_dir),
-            checkpoint_hook(store, spec, saved),
-            lambda report: last_eval.__setitem__(0, report.metrics.eval),
+            checkpoint_hook(store, spec),
         ]
         if progress:
             bar_hook, close_bar = progress_hook(spec, first_chunk)
             hooks.append(bar_hook)
         hooks.extend(extra_hooks)
         last_chunk = config.num_chunks if max_chunks is None else min(max_chunks, config.num_chunks)
-        state, chunk = train_loop(round_fn, state, spec, first_chunk, last_chunk, hooks, stop)
+        state, chunk, last = train_loop(round_fn, state, spec, first_chunk, last_chunk, hooks, stop)
         if stop.requested and chunk < config.num_chunks:
-            raise _stopped(stop, run_dir, saved, spec)
+            raise _stopped(stop, run_dir, store, spec)
     finally:
         if close_bar is not None:
             close_bar()
@@ -367,16 +364,17 @@ def _run(
     with stop.critical():
         return finish(
             run_dir, spec, state, summary_best, summary_last_fraction, make_plots, elapsed,
-            last_eval[0],
+            None if last is None else last.eval,
         )  # fmt: skip
 
 
-def _stopped(stop: StopFlag, run_dir: RunDir, saved: list[int], spec: RunSpec) -> Interrupted:
-    return Interrupted(f"interrupted by {stop.signal_name}: {_saved_message(run_dir, saved, spec)}")
+def _stopped(stop: StopFlag, run_dir: RunDir, store: CheckpointStore, spec: RunSpec) -> Interrupted:
+    return Interrupted(f"interrupted by {stop.signal_name}: {_saved_message(run_dir, store, spec)}")
 
 
-def _saved_message(run_dir: RunDir, saved: list[int], spec: RunSpec) -> str:
-    """What is on disk to continue from, truthfully."""
+def _saved_message(run_dir: RunDir, store: CheckpointStore, spec: RunSpec) -> str:
+    """What is on disk to continue from, read from the checkpoint store itself."""
+    saved = store.steps()
     if saved:
         step = spec.config.warmup_steps + saved[-1] * spec.config.eval_every
         what = (

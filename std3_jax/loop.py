@@ -21,7 +21,7 @@ import numpy as np
 
 from std3_jax.errors import NonFiniteLossError
 from std3_jax.interrupts import StopFlag, wait
-from std3_jax.rundir import RunDir, RunSpec
+from std3_jax.rundir import CheckpointStore, RunDir, RunSpec
 from std3_jax.trainer import RoundMetrics, TrainState
 
 
@@ -96,8 +96,8 @@ def csv_hook(run_dir: RunDir) -> Hook:
     return hook
 
 
-def checkpoint_hook(store: Any, spec: RunSpec, saved: list[int]) -> Hook:
-    """Checkpoint every round (unpadded host arrays); `saved` records the chunks saved."""
+def checkpoint_hook(store: CheckpointStore, spec: RunSpec) -> Hook:
+    """Checkpoint every round (unpadded host arrays)."""
     num_runs = len(spec.runs)
     fingerprint = spec.fingerprint()
 
@@ -106,7 +106,6 @@ def checkpoint_hook(store: Any, spec: RunSpec, saved: list[int]) -> Hook:
         # small program per leaf.
         host_state = unpad_runs(wait(jax.device_get, report.state), num_runs)
         store.save(report.chunk, host_state, fingerprint)
-        saved.append(report.chunk)
 
     return hook
 
@@ -141,27 +140,24 @@ def train_loop(
     last_chunk: int,
     hooks: Sequence[Hook],
     stop: StopFlag | None = None,
-) -> tuple[TrainState, int]:
+) -> tuple[TrainState, int, RoundMetrics | None]:
     """Run rounds `first_chunk + 1 … last_chunk`, calling every hook after each.
 
-    Returns (state, chunks done). Stops early, with the chunks done so far, when `stop`
-    is set; the caller says what that means.
+    Returns (state, chunks done, the last round's host metrics or None if no round ran).
+    Stops early, with the chunks done so far, when `stop` is set; the caller says what
+    that means.
     """
     config = spec.config
     num_runs = len(spec.runs)
     chunk = first_chunk
+    metrics = None
     while chunk < last_chunk and not (stop and stop.requested):
         state, metrics = round_fn(state)  # dispatched; the device works on
         chunk += 1
         metrics = unpad_runs(wait(jax.device_get, metrics), num_runs)
         step = config.warmup_steps + chunk * config.eval_every
         report = RoundReport(chunk, step, metrics, metrics_rows(spec, step, metrics), state)
-        with stop.critical() if stop else _nothing():
+        with stop.critical() if stop else contextlib.nullcontext():
             for hook in hooks:
                 hook(report)
-    return state, chunk
-
-
-@contextlib.contextmanager
-def _nothing() -> Any:
-    yield
+    return state, chunk, metrics
