@@ -25,12 +25,13 @@ def default_protocol(env: str) -> tuple[int, float]:
     return HIGHWAY_PROTOCOL if env.startswith("highway") else DEFAULT_PROTOCOL
 
 
-def validate_protocol(best: int, last_fraction: float) -> None:
-    """Raise ValueError unless B is a positive integer and T_B / T_M ∈ (0, 1]."""
-    if isinstance(best, bool) or not isinstance(best, int) or best < 1:
-        raise ValueError(f"--summary-best (B) must be a positive integer, got {best!r}")
-    if not 0.0 < last_fraction <= 1.0:
-        raise ValueError(f"--summary-last (T_B / T_M) must be in (0, 1], got {last_fraction!r}")
+def validate_protocol(best: int | None, last_fraction: float | None) -> None:
+    """Raise ValueError unless B is a positive integer and T_B / T_M ∈ (0, 1] (None: not
+    given, nothing to check)."""
+    if best is not None and (isinstance(best, bool) or not isinstance(best, int) or best < 1):
+        raise ValueError(f"--summary-best must be a positive integer (B), got {best!r}")
+    if last_fraction is not None and not 0.0 < last_fraction <= 1.0:
+        raise ValueError(f"--summary-last must be in (0, 1] (T_B / T_M), got {last_fraction!r}")
 
 
 def best_evaluations(

@@ -102,17 +102,15 @@ def _int_flag(flag: str, raw: str | None) -> int | None:
 
 
 def _fraction_flag(flag: str, raw: str | None) -> float | None:
+    """The flag's number; its range is checked by `summary.validate_protocol`."""
     from std3_jax.errors import ConfigError
 
     if raw is None:
         return None
     try:
-        value = float(raw)
+        return float(raw)
     except ValueError:
         raise ConfigError(f"{flag} expects a number in (0, 1], got {raw!r}") from None
-    if not 0.0 < value <= 1.0:
-        raise ConfigError(f"{flag} must be in (0, 1], got {raw}")
-    return value
 
 
 def resolve(args: argparse.Namespace):
@@ -194,6 +192,10 @@ def _main(args: argparse.Namespace) -> int:
     try:
         best = _int_flag("--summary-best", args.summary_best)
         last = _fraction_flag("--summary-last", args.summary_last)
+        try:
+            summary.validate_protocol(best, last)
+        except ValueError as err:
+            raise ConfigError(str(err)) from None
         runtime.use_all_cores()
         runtime.enable_compilation_cache()
 
