@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import os
 import statistics
 import time
 from collections.abc import Callable, Mapping, Sequence
@@ -18,6 +17,7 @@ import jax
 
 from std3_jax import presets, runtime
 from std3_jax.config import TrainConfig, parse_overrides
+from std3_jax.rundir import write_atomic
 from std3_jax.variants import parse_variants, with_default_smoothing
 
 
@@ -122,10 +122,7 @@ def time_jitted(
 
 def write_json(report: Any, path: str, indent: int = 2) -> None:
     """Write `report` as JSON to `path` (through a temporary file, then a rename)."""
-    tmp = f"{path}.tmp-{os.getpid()}"
-    with open(tmp, "w") as f:
-        f.write(json.dumps(report, indent=indent) + "\n")
-    os.replace(tmp, path)
+    write_atomic(path, json.dumps(report, indent=indent) + "\n")
 
 
 def emit_json(report: Any, out: str | None = None, indent: int = 2) -> None:

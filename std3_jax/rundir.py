@@ -153,7 +153,8 @@ def _migrate_v0(values: dict[str, Any], variants: Sequence[Variant]) -> dict[str
     return values
 
 
-def _write_atomic(path: str, text: str) -> None:
+def write_atomic(path: str, text: str) -> None:
+    """Write `text` to `path` through a temporary file and a rename: never half written."""
     tmp = f"{path}.tmp-{os.getpid()}"
     with open(tmp, "w", newline="") as f:
         f.write(text)
@@ -249,7 +250,7 @@ class RunDir:
                 os.remove(target)
 
     def write_spec(self, spec: RunSpec) -> None:
-        _write_atomic(self.file(CONFIG_FILE), json.dumps(spec.to_json(), indent=2) + "\n")
+        write_atomic(self.file(CONFIG_FILE), json.dumps(spec.to_json(), indent=2) + "\n")
 
     def read_spec(self) -> RunSpec:
         path = self.file(CONFIG_FILE)
@@ -288,10 +289,10 @@ class RunDir:
         writer = csv.DictWriter(buffer, fieldnames=METRIC_COLUMNS)
         writer.writeheader()
         writer.writerows(rows)
-        _write_atomic(self.file(METRICS_FILE), buffer.getvalue())
+        write_atomic(self.file(METRICS_FILE), buffer.getvalue())
 
     def write_summary(self, summary: dict[str, Any]) -> None:
-        _write_atomic(self.file(SUMMARY_FILE), json.dumps(summary, indent=2) + "\n")
+        write_atomic(self.file(SUMMARY_FILE), json.dumps(summary, indent=2) + "\n")
 
     def read_summary(self) -> dict[str, Any]:
         with open(self.file(SUMMARY_FILE)) as f:
