@@ -84,10 +84,16 @@ def finished_run(tmp_path_factory, cache) -> str:
     return out
 
 
-def test_a_run_trained_on_two_devices_opens_in_a_one_device_process(finished_run, cache):
+@pytest.mark.parametrize("devices", [None, 3])  # None: plain `python`, JAX's own default
+def test_a_run_trained_on_two_devices_opens_in_a_process_with_another_count(
+    finished_run, cache, devices
+):
+    """conftest.py gives *this* process 2 devices; the subprocesses get none of its
+    settings (`_env` drops every JAX_/XLA_ variable)."""
     code = f"""
 import jax, numpy as np, envs, std3_jax
-assert len(jax.devices()) == 1, jax.devices()
+assert len(jax.devices()) != 2, jax.devices()
+print("devices", len(jax.devices()))
 policy = jax.jit(std3_jax.load_policy({finished_run!r}, variant="std3_c_adapt", seed=1))
 env = envs.make("pendulum")
 state = env.reset(jax.random.PRNGKey(0))
@@ -97,7 +103,7 @@ for _ in range(5):
     state = env.step(state, action)
 print("stepped", float(state.reward))
 """
-    result = _python(code, cache, devices=1)
+    result = _python(code, cache, devices=devices)
     assert result.returncode == 0, result.stderr
     assert "stepped" in result.stdout
 
