@@ -70,3 +70,53 @@ def write_plots(
     plt.close(fig)
     written.append(path)
     return written
+
+
+def exponential_smoothing(values: np.ndarray, alpha: float = 0.1) -> np.ndarray:
+    """s_0 = x_0, s_k = α x_k + (1 − α) s_{k−1} along the last axis (Fig. 5: α = 0.1)."""
+    if not 0.0 < alpha <= 1.0:
+        raise ValueError(f"alpha must be in (0, 1], got {alpha}")
+    values = np.asarray(values, dtype=np.float64)
+    out = np.empty_like(values)
+    out[..., 0] = values[..., 0]
+    for k in range(1, values.shape[-1]):
+        out[..., k] = alpha * values[..., k] + (1.0 - alpha) * out[..., k - 1]
+    return out
+
+
+def write_smoothed_curves(
+    path: str,
+    rows: Sequence[dict[str, Any]],
+    variants: Sequence[str],
+    title: str,
+    alpha: float = 0.1,
+) -> str:
+    """Fig. 5 of the paper: exponentially smoothed (α) evaluation return (left) and roughness
+    ρ̃ (right) per variant, the mean over seeds with a min–max band; written to `path`."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+    for variant in variants:
+        for ax, column in zip(axes, ("eval_return", "eval_roughness")):
+            steps, table = _curves(rows, variant, column)
+            if not steps.size:
+                continue
+            smoothed = exponential_smoothing(table, alpha)
+            (line,) = ax.plot(steps, smoothed.mean(axis=0), label=variant, lw=1.2)
+            low, high = smoothed.min(axis=0), smoothed.max(axis=0)
+            ax.fill_between(steps, low, high, color=line.get_color(), alpha=0.15)
+    axes[0].set_ylabel("evaluation return")
+    axes[1].set_ylabel("roughness ρ̃ (eq. 7)")
+    axes[1].set_yscale("log")
+    for ax in axes:
+        ax.set_xlabel("environment steps")
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=8)
+    fig.suptitle(f"{title} (α = {alpha} smoothing; mean, band = min–max over seeds)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

@@ -58,9 +58,19 @@ _NORMALIZATION = {
 # CPU-sized budgets that still show the method's effect. The swing-up's is measured (README,
 # "Learning on the swing-up"): at 30 000 steps one TD3 seed in three is still hanging; at
 # 100 000 every seed of td3 and std3_c_lin holds the pole up (~960 of 1000).
+#
+# Adaptive thresholds calibrated on our envs as sec. 5.2 does on PyBullet's: ρ_M ≈ ½ of TD3's
+# roughness ρ̃ at this budget (summary protocol, 3 seeds), ρ_m ≈ 0.9 ρ_M. The paper's
+# Table 1 values (`paper` preset) are for the paper's dynamics and budgets.
+#   pendulum: TD3 ρ̃ = 0.372 ± 0.160 (README default run, 25 000 steps) → ρ_M 0.19, ρ_m 0.17
+#   inverted_pendulum_swingup: TD3 ρ̃ = 0.104 ± 0.112 (100 000 steps) → ρ_M 0.05, ρ_m 0.045
 _QUICK: dict[str, dict[str, Any]] = {
-    "pendulum": dict(total_steps=25_000, warmup_steps=10_000, eval_every=500),
-    "inverted_pendulum_swingup": dict(total_steps=100_000, warmup_steps=5_000, eval_every=5_000),
+    "pendulum": dict(
+        total_steps=25_000, warmup_steps=10_000, eval_every=500, rho_min=0.17, rho_max=0.19
+    ),
+    "inverted_pendulum_swingup": dict(
+        total_steps=100_000, warmup_steps=5_000, eval_every=5_000, rho_min=0.045, rho_max=0.05
+    ),
 }
 _QUICK_DEFAULT = dict(total_steps=30_000, warmup_steps=5_000, eval_every=5_000)
 

@@ -14,7 +14,7 @@ import pytest
 from std3_jax import experiment, load_policy, schedules, trainer
 from std3_jax.config import TrainConfig
 from std3_jax.trainer import make_train, make_train_fn
-from std3_jax.variants import SCHEDULE_ADAPTIVE, make_hyperparams, stack
+from std3_jax.variants import SCHEDULE_ADAPTIVE, VARIANTS, make_hyperparams, stack
 
 TINY = TrainConfig(
     env="pendulum",
@@ -61,6 +61,32 @@ def test_shapes_and_one_trace_for_variants_and_weights():
     # Each run logs its own λ_s: td3 0, s_fix the config's 0.2, the swept c_fix weights.
     weights = np.asarray(metrics.train.smoothing_weight)
     np.testing.assert_allclose(weights[[0, 1, 3, 4, 5]], [0, 0.2, 0.1, 0.5, 2], rtol=1e-6)
+
+
+def test_the_seven_variants_share_one_compile_of_the_training_chunk():
+    train = make_train(TINY)
+    traces = {"chunk": 0}
+
+    def counted_chunk(state):
+        traces["chunk"] += 1
+        return train.train_chunk(state)
+
+    names = list(VARIANTS)
+    assert len(names) == 7
+    chunk_fn = jax.jit(jax.vmap(counted_chunk))
+    keys = jax.random.split(jax.random.PRNGKey(0), 7)
+    init = jax.jit(jax.vmap(train.init))
+    for config in (TINY, TINY.replace(fix_weight=0.5, lin_max_weight=1.0, rho_max=0.5)):
+        state = init(keys, stack([make_hyperparams(config, v) for v in names]))
+        for _ in range(2):
+            state, metrics = chunk_fn(state)
+    # Seven variants, two sets of their hyperparameters, two chunks each: one trace, so one
+    # compiled program; the variants differ only in traced leaves.
+    assert traces["chunk"] == 1
+    chex.assert_shape(metrics.critic_loss, (7,))
+    weights = np.asarray(metrics.smoothing_weight)
+    assert weights[names.index("td3")] == 0.0
+    np.testing.assert_allclose(weights[names.index("std3_c_fix")], 0.5)
 
 
 def test_std3_with_zero_weight_equals_td3():

@@ -1,0 +1,555 @@
+"""The paper's Table 2 (and Fig. 5) with our code: all seven variants × seeds per env.
+
+    # CPU scale, one env at a time, in the background; commit each piece as it finishes
+    nohup python -m benchmarks.paper_table2 --scale cpu --envs pendulum --commit > t2.log 2>&1 &
+    # after an interruption (Ctrl-C, a crash, a closed laptop): go on where it stopped
+    python -m benchmarks.paper_table2 --scale cpu --envs pendulum --resume --commit
+    # the tables only, recomputed from the committed metrics.csv files
+    python -m benchmarks.paper_table2 --scale cpu --table-only
+
+Per env, the seven variants × seeds train as one compiled program (`experiment.run`, the
+program of `python -m std3_jax.train`), in `--work/SCALE/ENV/GROUP`. Where one program would
+take longer than a working period, an env's plan splits the variants into groups, each with
+TD3 and the same seeds (TD3's rows must then agree bit for bit across groups; they are
+checked). When a group finishes, its raw `metrics.csv`, `config.json` and `summary.json`
+are copied to `--results/SCALE/ENV/GROUP/` with a `timing.json` (wall time, machine), and
+`--results/table2[_SCALE].md|.json` are rewritten from every result there.
+
+The table follows the paper's (sec. 5, Table 2): per seed, the B best evaluations by reward
+per step R̃ in the last T_B of training (the env's default protocol), pooled over seeds;
+each cell is the variant's mean performance R̃ (top) or roughness ρ̃ (bottom) as a % change
+of TD3's mean, ± its std as a % of TD3's mean. Bold: the best mean of the row and every mean
+within the best's std of it (the paper does not state its rule; this one gives its bold
+cells in 18 of its 20 rows, a rounding tie on IDP and the Lunar row aside). "# Best":
+per variant, the envs where it is bold in both; for the adaptive variants, in parentheses,
+the envs where it is bold in performance. The paper's value stands beside each cell.
+
+`--scale cpu` is sized for the 2-core CPU box (see `results/RESULTS.md`), with the adaptive
+thresholds calibrated on our envs (`presets.py`); `--scale paper` is the paper's budgets
+(Table 1 thresholds) for GPUs: the four envs of the CPU scale plus hopper, walker2d, ant.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import datetime
+import json
+import os
+import shutil
+import subprocess
+import sys
+import time
+from collections.abc import Callable, Mapping, Sequence
+from typing import Any
+
+from std3_jax import experiment, plots, summary
+from std3_jax.config import TrainConfig
+from std3_jax.errors import ConfigError, Std3Error
+from std3_jax.machine import machine_info
+from std3_jax.rundir import RunDir, read_metrics, spec_from_json, write_atomic
+from std3_jax.variants import VARIANTS
+
+if __package__:
+    from benchmarks import _common
+else:  # `python benchmarks/paper_table2.py`: this folder is sys.path[0]
+    import _common
+
+ALL_VARIANTS: tuple[str, ...] = tuple(VARIANTS)
+ADAPTIVE = ("std3_s_adapt", "std3_c_adapt")
+RAW_FILES = ("metrics.csv", "config.json", "summary.json")
+
+
+@dataclasses.dataclass(frozen=True)
+class EnvPlan:
+    """How one env of a scale is trained: preset, changes on top of it, seeds, groups."""
+
+    env: str
+    preset: str
+    seeds: int
+    changes: Mapping[str, Any] = dataclasses.field(default_factory=dict)
+    groups: tuple[tuple[str, ...], ...] = (ALL_VARIANTS,)
+
+    def __post_init__(self) -> None:
+        covered = {v for group in self.groups for v in group}
+        if covered != set(ALL_VARIANTS) or any(g[0] != "td3" for g in self.groups):
+            raise ValueError(f"{self.env}: groups must cover the seven variants, td3 first")
+
+    def group_names(self) -> list[str]:
+        return (
+            ["all"] if len(self.groups) == 1 else [f"group{i + 1}" for i in range(len(self.groups))]
+        )
+
+
+# Two groups of four (TD3 in both): each about half the env's wall time.
+_SPLIT = (
+    ("td3", "std3_s_fix", "std3_s_lin", "std3_c_fix"),
+    ("td3", "std3_c_lin", "std3_s_adapt", "std3_c_adapt"),
+)
+
+SCALES: dict[str, dict[str, EnvPlan]] = {
+    "cpu": {
+        plan.env: plan
+        for plan in (
+            # 50 000 steps: at the quick preset's 25 000, S,fix and S,lin are still behind
+            # TD3 when training ends (results/RESULTS.md, "The supervised variants").
+            EnvPlan("pendulum", "quick", seeds=5, changes={"total_steps": 50_000}),
+            EnvPlan("inverted_pendulum_swingup", "quick", seeds=3, groups=_SPLIT),
+        )
+    },
+    "paper": {
+        env: EnvPlan(env, "paper", seeds=5)
+        for env in (
+            "pendulum",
+            "inverted_pendulum_swingup",
+            "inverted_double_pendulum",
+            "mountain_car_continuous",
+            "hopper",
+            "walker2d",
+            "ant",
+        )
+    },
+}
+
+# Table 2 of the paper: env → variant → ((performance %, ±), (roughness %, ±)) vs TD3.
+PAPER_NAMES = {
+    "ant": "Ant",
+    "hopper": "Hopper",
+    "inverted_double_pendulum": "IDP",
+    "inverted_pendulum_swingup": "IPS",
+    "mountain_car_continuous": "MCC",
+    "pendulum": "Pendulum",
+    "walker2d": "Walker",
+}
+_PAPER_ROWS = {  # the paper's columns: TD3, S,fix, S,lin, S,adapt, C,fix, C,lin, C,adapt
+    "ant": (
+        "0.00 4.92 -21.87 5.33 -11.47 7.29 -20.26 38.03 -4.00 8.68 -1.62 6.29 -1.19 3.62",
+        "0.00 9.89 -83.93 1.02 -83.46 1.97 -63.53 18.81 -84.62 1.91 -87.04 1.65 -55.17 5.64",
+    ),
+    "hopper": (
+        "0.00 4.18 -4.92 5.76 -0.86 4.47 -2.25 3.50 9.70 2.60 -2.48 4.11 2.72 5.74",
+        "0.00 27.74 -70.23 4.62 -65.40 8.73 -43.37 8.60 -66.12 8.95 -75.98 8.93 -48.31 7.49",
+    ),
+    "inverted_double_pendulum": (
+        "0.00 0.02 -0.06 0.01 -0.03 0.02 -0.02 0.04 -0.02 0.03 -0.01 0.02 -0.02 0.02",
+        "0.00 58.45 -97.82 0.69 -97.31 1.10 -16.07 88.20 -98.66 2.29 -98.92 1.70 -33.76 42.98",
+    ),
+    "inverted_pendulum_swingup": (
+        "0.00 0.09 -2.58 2.65 -0.95 0.46 -0.04 0.07 -0.08 0.21 -0.19 0.24 -0.15 0.17",
+        "0.00 146.19 -99.70 0.22 -98.61 0.64 -0.27 139.53 -99.74 0.20 -99.38 0.40 -68.86 36.79",
+    ),
+    "mountain_car_continuous": (
+        "0.00 0.15 -19.21 40.61 0.72 0.23 0.24 0.11 0.36 0.10 0.35 0.09 -20.10 40.00",
+        "0.00 63.12 -74.66 14.05 -71.53 5.11 -33.44 24.95 -68.87 2.37 -69.75 4.27 -20.68 69.77",
+    ),
+    "pendulum": (
+        "0.00 26.96 -3.35 28.93 -4.37 28.59 -1.40 29.14 -1.52 26.10 -0.36 26.57 -2.31 26.73",
+        "0.00 114.96 -98.81 0.51 -98.75 0.51 -38.01 82.90 -98.17 1.22 -98.74 0.74 13.20 125.25",
+    ),
+    "walker2d": (
+        "0.00 4.55 -2.16 2.94 1.02 3.21 -1.60 6.16 2.18 5.32 -1.78 3.80 -1.82 3.44",
+        "0.00 18.60 -77.15 2.55 -77.42 3.22 -48.39 9.01 -76.94 4.24 -82.79 4.38 -52.17 11.10",
+    ),
+}
+METRICS = ("performance", "roughness")
+
+
+def _paper_cells(row: str) -> dict[str, tuple[float, float]]:
+    numbers = [float(x) for x in row.split()]
+    return {v: (numbers[2 * i], numbers[2 * i + 1]) for i, v in enumerate(ALL_VARIANTS)}
+
+
+PAPER_TABLE2: dict[str, dict[str, dict[str, tuple[float, float]]]] = {
+    env: {metric: _paper_cells(row) for metric, row in zip(METRICS, rows)}
+    for env, rows in _PAPER_ROWS.items()
+}
+
+
+# ----- the table ----------------------------------------------------------------------------
+def bold_cells(cells: Mapping[str, tuple[float, float]], higher_is_better: bool) -> set[str]:
+    """The variants printed in bold in a row of (mean, std) cells: the best mean and every
+    mean within the best cell's std of it."""
+    sign = 1.0 if higher_is_better else -1.0
+    best = max(cells, key=lambda v: sign * cells[v][0])
+    best_mean, best_std = cells[best]
+    return {v for v, (mean, _) in cells.items() if abs(mean - best_mean) <= best_std + 1e-9}
+
+
+def best_counts(
+    table: Mapping[str, Mapping[str, Mapping[str, tuple[float, float]]]],
+) -> dict[str, int]:
+    """The "# Best" row: per variant, the envs where it is bold in performance and in
+    roughness; for the adaptive variants, the envs where it is bold in performance."""
+    counts = dict.fromkeys(ALL_VARIANTS, 0)
+    for rows in table.values():
+        performance = bold_cells(rows["performance"], higher_is_better=True)
+        roughness = bold_cells(rows["roughness"], higher_is_better=False)
+        for variant in ALL_VARIANTS:
+            if variant in ADAPTIVE:
+                counts[variant] += variant in performance
+            else:
+                counts[variant] += variant in performance and variant in roughness
+    return counts
+
+
+def relative_cells(env_summary: Mapping[str, Any]) -> dict[str, dict[str, tuple[float, float]]]:
+    """(mean, std) as % of TD3's mean, per metric and variant, from `summary.summarize`."""
+    keys = {"performance": "reward_per_step", "roughness": "roughness"}
+    return {
+        metric: {
+            v: (s[f"{key}_change_pct"], s[f"{key}_std_pct"])
+            for v, s in env_summary["variants"].items()
+        }
+        for metric, key in keys.items()
+    }
+
+
+def load_env_results(env_dir: str) -> dict[str, Any] | None:
+    """The merged metrics rows, seeds, total steps and timings of one env's results, or
+    None when a group is missing. TD3's rows must be equal in every group."""
+    groups = sorted(d for d in os.listdir(env_dir) if os.path.isdir(os.path.join(env_dir, d)))
+    rows: list[dict[str, Any]] = []
+    td3_rows: list[dict[str, Any]] | None = None
+    seeds: tuple[int, ...] | None = None
+    total_steps = None
+    timings = {}
+    config = None
+    for group in groups:
+        path = os.path.join(env_dir, group)
+        with open(os.path.join(path, "config.json")) as f:
+            spec = spec_from_json(json.load(f), os.path.join(path, "config.json"))
+        config = spec.config
+        if seeds is None:
+            seeds, total_steps = spec.seeds, spec.config.total_steps
+        elif spec.seeds != seeds or spec.config.total_steps != total_steps:
+            raise ValueError(f"{path}: seeds or total_steps differ from the env's other groups")
+        group_rows = read_metrics(os.path.join(path, "metrics.csv"))
+        mine = [r for r in group_rows if r["variant"] == "td3"]
+        if td3_rows is None:
+            td3_rows = mine
+        elif mine != td3_rows:
+            raise ValueError(f"{path}: TD3's rows differ from the first group's (not one seed set)")
+        rows.extend(r for r in group_rows if r["variant"] != "td3" or mine is td3_rows)
+        timing_path = os.path.join(path, "timing.json")
+        if os.path.exists(timing_path):
+            with open(timing_path) as f:
+                timings[group] = json.load(f)
+    if not rows or config is None:
+        return None
+    present = {r["variant"] for r in rows}
+    return {
+        "rows": rows,
+        "variants": [v for v in ALL_VARIANTS if v in present],
+        "seeds": seeds,
+        "total_steps": total_steps,
+        "config": config,
+        "timings": timings,
+    }
+
+
+def _cell(mean: float, std: float, bold: bool) -> str:
+    text = f"{mean:+.2f} ± {std:.2f}"
+    return f"**{text}**" if bold else text
+
+
+def build_table(results_dir: str, scale: str) -> tuple[str, dict[str, Any]]:
+    """table2 markdown and JSON of every env with results under `results_dir/scale`."""
+    scale_dir = os.path.join(results_dir, scale)
+    envs = sorted(os.listdir(scale_dir)) if os.path.isdir(scale_dir) else []
+    report: dict[str, Any] = {"scale": scale, "envs": {}}
+    complete: dict[str, dict[str, dict[str, tuple[float, float]]]] = {}
+    for env in envs:
+        loaded = load_env_results(os.path.join(scale_dir, env))
+        if loaded is None:
+            continue
+        best, last = summary.default_protocol(env)
+        env_summary = summary.summarize(
+            loaded["rows"], loaded["variants"], loaded["seeds"], loaded["total_steps"], best, last
+        )
+        cells = relative_cells(env_summary)
+        config: TrainConfig = loaded["config"]
+        report["envs"][env] = {
+            "seeds": list(loaded["seeds"]),
+            "total_steps": loaded["total_steps"],
+            "warmup_steps": config.warmup_steps,
+            "eval_every": config.eval_every,
+            "rho_min": config.rho_min,
+            "rho_max": config.rho_max,
+            "protocol": env_summary["protocol"],
+            "relative": cells,
+            "paper": PAPER_TABLE2.get(env),
+            "summary": env_summary["variants"],
+            "timings": loaded["timings"],
+        }
+        if len(loaded["variants"]) == len(ALL_VARIANTS):
+            complete[env] = cells
+    report["best_counts"] = best_counts(complete)
+    report["paper_best_counts"] = best_counts({e: PAPER_TABLE2[e] for e in complete})
+    return _markdown(report, complete), report
+
+
+def _markdown(report: dict[str, Any], complete: Mapping[str, Any]) -> str:
+    header = "| env | " + " | ".join(ALL_VARIANTS) + " |"
+    rule = "|---" * (len(ALL_VARIANTS) + 1) + "|"
+    lines = [
+        f"# Table 2 at `--scale {report['scale']}`",
+        "",
+        "Generated by `python -m benchmarks.paper_table2` from the `metrics.csv` files under",
+        f"`results/{report['scale']}/`. Per seed, the best B evaluations by reward per step R̃ in",
+        "the last T_B of training, pooled over seeds; each cell is the mean as a % change of",
+        "TD3's mean ± the std as a % of TD3's mean. Bold: the best mean of the row and every",
+        "mean within the best's std of it. *(paper: …)* is the paper's Table 2 cell.",
+        "",
+    ]
+    titles = {
+        "performance": "Average performance R̃ (↑) [% vs TD3]",
+        "roughness": "Average roughness ρ̃ (↓) [% vs TD3]",
+    }
+    for metric in METRICS:
+        lines += [f"## {titles[metric]}", "", header, rule]
+        for env, entry in report["envs"].items():
+            cells = entry["relative"][metric]
+            bold = bold_cells(cells, higher_is_better=metric == "performance")
+            paper = (entry["paper"] or {}).get(metric, {})
+            row = []
+            for v in ALL_VARIANTS:
+                if v not in cells:
+                    row.append("–")
+                    continue
+                text = _cell(*cells[v], v in bold)
+                if v in paper:
+                    text += f" *(paper {paper[v][0]:+.2f} ± {paper[v][1]:.2f})*"
+                row.append(text)
+            lines.append(f"| {env} | " + " | ".join(row) + " |")
+        lines.append("")
+    counts, paper_counts = report["best_counts"], report["paper_best_counts"]
+
+    def count(v: str, c: Mapping[str, int]) -> str:
+        return f"– ({c[v]})" if v in ADAPTIVE else str(c[v])
+
+    lines += [
+        f"## # Best over the {len(complete)} complete envs ({', '.join(complete) or 'none'})",
+        "",
+        "| | " + " | ".join(ALL_VARIANTS) + " |",
+        "|---" * (len(ALL_VARIANTS) + 1) + "|",
+        "| ours | " + " | ".join(count(v, counts) for v in ALL_VARIANTS) + " |",
+        "| paper, same envs | " + " | ".join(count(v, paper_counts) for v in ALL_VARIANTS) + " |",
+        "",
+        "## Budgets and wall times",
+        "",
+        "| env | seeds | steps | warm-up | eval every | ρ_m, ρ_M | group: wall time |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for env, e in report["envs"].items():
+        walls = ", ".join(
+            f"{g}: {t['wall_s'] / 60:.1f} min" for g, t in sorted(e["timings"].items())
+        )
+        lines.append(
+            f"| {env} | {len(e['seeds'])} | {e['total_steps']} | {e['warmup_steps']} | "
+            f"{e['eval_every']} | {e['rho_min']}, {e['rho_max']} | {walls} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def write_table(results_dir: str, scale: str) -> list[str]:
+    """Rewrite table2[_SCALE].md/.json and the Fig. 5 PNG of each env from the results;
+    returns the paths written."""
+    markdown, report = build_table(results_dir, scale)
+    suffix = "" if scale == "cpu" else f"_{scale}"
+    stem = os.path.join(results_dir, f"table2{suffix}")
+    write_atomic(stem + ".md", markdown)
+    write_atomic(stem + ".json", json.dumps(report, indent=2) + "\n")
+    written = [stem + ".md", stem + ".json"]
+    for env in report["envs"]:
+        loaded = load_env_results(os.path.join(results_dir, scale, env))
+        assert loaded is not None
+        path = os.path.join(results_dir, f"fig5{suffix}_{env}.png")
+        seeds = len(loaded["seeds"])
+        title = f"{env}, {seeds} seeds, {loaded['total_steps']} steps"
+        written.append(plots.write_smoothed_curves(path, loaded["rows"], loaded["variants"], title))
+    return written
+
+
+# ----- training -----------------------------------------------------------------------------
+def group_config(plan: EnvPlan, args: argparse.Namespace, variants: Sequence[str]) -> TrainConfig:
+    return _common.build_config(
+        plan.env,
+        args.set,
+        preset=plan.preset,
+        total_steps=args.total_steps,
+        changes=plan.changes,
+        variants=",".join(variants),
+    )
+
+
+def _state(run_dir: RunDir, total_steps: int) -> str:
+    """'new', 'partial' or 'finished' for the run directory of one group."""
+    if not os.path.exists(run_dir.file("config.json")):
+        return "new" if not run_dir.contents() else "partial"
+    rows = run_dir.read_metrics()
+    done = rows and max(r["step"] for r in rows) >= total_steps
+    return "finished" if done and os.path.exists(run_dir.file("summary.json")) else "partial"
+
+
+def progress_hook(work: str, total_steps: int, every_s: float = 60.0) -> Callable[[Any], None]:
+    """A hook that prints, at most every `every_s`, the step and each variant's mean eval
+    return, so that a background job's log shows where it is."""
+    start, last = time.time(), [0.0]
+
+    def hook(report: Any) -> None:
+        now = time.time()
+        if now - last[0] < every_s and report.step < total_steps:
+            return
+        last[0] = now
+        by_variant: dict[str, list[float]] = {}
+        for row in report.rows:
+            by_variant.setdefault(row["variant"], []).append(row["eval_return"])
+        returns = ", ".join(f"{v} {sum(r) / len(r):.1f}" for v, r in by_variant.items())
+        elapsed = (now - start) / 60
+        print(
+            f"{work}: step {report.step}/{total_steps} ({elapsed:.1f} min): {returns}", flush=True
+        )
+
+    return hook
+
+
+def train_group(
+    config: TrainConfig, variants: Sequence[str], seeds: int, work: str, args: argparse.Namespace
+) -> float:
+    """Train (or resume) one group in `work`; returns this call's wall time in seconds."""
+    run_dir = RunDir(work)
+    state = _state(run_dir, config.total_steps)
+    if state == "finished" and not args.overwrite:
+        print(f"{work}: already trained", flush=True)
+        return 0.0
+    if state == "partial" and not (args.resume or args.overwrite):
+        raise ConfigError(f"{work} holds an unfinished run; pass --resume or --overwrite")
+    start = time.time()
+    experiment.run(
+        config,
+        list(variants),
+        seeds,
+        work,
+        resume=state == "partial" and args.resume,
+        overwrite=args.overwrite,
+        progress=False,
+        make_plots=False,
+        log=lambda line: print(f"{work}: {line}", flush=True),
+        hooks=[progress_hook(work, config.total_steps)],
+    )
+    return time.time() - start
+
+
+def collect(work: str, dest: str, wall_s: float, command: str) -> None:
+    """Copy a finished group's raw files to `dest` with its timing (added to the previous
+    sessions' wall time when the group was resumed)."""
+    os.makedirs(dest, exist_ok=True)
+    timing_path = os.path.join(dest, "timing.json")
+    previous = 0.0
+    work_timing = os.path.join(work, "paper_table2_timing.json")
+    if os.path.exists(work_timing):
+        with open(work_timing) as f:
+            previous = json.load(f)["wall_s"]
+    for name in RAW_FILES:
+        shutil.copyfile(os.path.join(work, name), os.path.join(dest, name))
+    timing = {
+        "wall_s": round(previous + wall_s, 1),
+        "finished": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
+        "command": command,
+        "machine": machine_info(),
+    }
+    write_atomic(timing_path, json.dumps(timing, indent=2) + "\n")
+
+
+def _record_partial(work: str, wall_s: float) -> None:
+    """Keep an interrupted group's wall time in its run directory for the resume."""
+    path = os.path.join(work, "paper_table2_timing.json")
+    previous = 0.0
+    if os.path.exists(path):
+        with open(path) as f:
+            previous = json.load(f)["wall_s"]
+    if os.path.isdir(work):
+        write_atomic(path, json.dumps({"wall_s": previous + wall_s}) + "\n")
+
+
+def git_commit(paths: Sequence[str], message: str) -> None:
+    subprocess.run(["git", "add", "--", *paths], check=True)
+    staged = subprocess.run(["git", "diff", "--cached", "--quiet"], check=False)
+    if staged.returncode != 0:
+        subprocess.run(["git", "commit", "-q", "-m", message, "--", *paths], check=True)
+
+
+def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
+    parser = argparse.ArgumentParser(
+        description=__doc__.splitlines()[0], formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("--scale", choices=sorted(SCALES), default="cpu")
+    parser.add_argument("--envs", default=None, help="comma-separated (default: the scale's)")
+    parser.add_argument("--seeds", type=int, default=None, help="seeds per variant (default: plan)")
+    parser.add_argument("--total-steps", type=int, default=None, help="override the budget")
+    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    parser.add_argument("--work", default="runs/table2", help="where the run directories go")
+    parser.add_argument("--results", default="results", help="where raw results and tables go")
+    parser.add_argument("--resume", action="store_true", help="continue unfinished groups")
+    parser.add_argument("--overwrite", action="store_true", help="retrain finished groups")
+    parser.add_argument("--commit", action="store_true", help="git-commit each finished group")
+    parser.add_argument("--table-only", action="store_true", help="only rewrite the tables")
+    args = parser.parse_args(argv)
+    plans = SCALES[args.scale]
+    names = list(plans) if args.envs is None else [e.strip() for e in args.envs.split(",")]
+    unknown = [e for e in names if e not in plans]
+    if unknown:
+        parser.error(f"--envs {unknown[0]!r} is not in --scale {args.scale}: {', '.join(plans)}")
+    if args.seeds is not None and args.seeds < 1:
+        parser.error(f"--seeds must be >= 1, got {args.seeds}")
+    args.plans = [plans[e] for e in names]
+    return args
+
+
+def main(argv: Sequence[str] | None = None) -> None:
+    args = parse_args(argv)
+    command = "python -m benchmarks.paper_table2 " + " ".join(
+        sys.argv[1:] if argv is None else argv
+    )
+    if args.table_only:
+        for path in write_table(args.results, args.scale):
+            print(f"wrote {path}")
+        return
+    _common.setup_process()
+    # Every group's config is built (and so checked) before anything trains.
+    jobs = []
+    for plan in args.plans:
+        seeds = args.seeds or plan.seeds
+        for name, variants in zip(plan.group_names(), plan.groups):
+            try:
+                config = group_config(plan, args, variants)
+            except ConfigError as err:
+                sys.exit(f"error: {plan.env}: {err}")
+            work = os.path.join(args.work, args.scale, plan.env, name)
+            dest = os.path.join(args.results, args.scale, plan.env, name)
+            jobs.append((plan, name, variants, seeds, config, work, dest))
+    for plan, name, variants, seeds, config, work, dest in jobs:
+        print(f"== {plan.env} / {name}: {','.join(variants)} × {seeds} seeds", flush=True)
+        start = time.time()
+        try:
+            wall_s = train_group(config, variants, seeds, work, args)
+        except experiment.Interrupted as stopped:
+            _record_partial(work, time.time() - start)
+            sys.exit(f"{stopped}\ncontinue with --resume")
+        except Std3Error as err:
+            sys.exit(f"error: {err}")
+        if wall_s or not os.path.exists(os.path.join(dest, "timing.json")):
+            collect(work, dest, wall_s, command)
+        tables = write_table(args.results, args.scale)
+        print(f"{plan.env} / {name}: {wall_s / 60:.1f} min; wrote {dest} and {tables[0]}")
+        if args.commit:
+            git_commit(
+                [dest, *tables],
+                f"results: Table 2 at --scale {args.scale}, {plan.env} / {name} "
+                f"({','.join(variants)} × {seeds} seeds, {config.total_steps} steps, "
+                f"{wall_s / 60:.1f} min)",
+            )
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,160 @@
+"""benchmarks/paper_table2.py: the paper's bold rule and # Best row, the table from raw
+metrics, and a tiny `--scale paper` run end to end (resume, groups, tables, Fig. 5)."""
+
+import json
+import os
+import pathlib
+
+import numpy as np
+import pytest
+
+from benchmarks import paper_table2 as t2
+from std3_jax import summary
+from std3_jax.rundir import read_metrics
+
+# Bold cells of the paper's Table 2, rows whose rounded values leave no tie at the border.
+PAPER_BOLD = {
+    ("ant", "performance"): {"td3", "std3_c_fix", "std3_c_lin", "std3_c_adapt"},
+    ("ant", "roughness"): {"std3_c_lin"},
+    ("hopper", "performance"): {"std3_c_fix"},
+    ("hopper", "roughness"): {"std3_s_fix", "std3_c_lin"},
+    ("pendulum", "performance"): set(t2.ALL_VARIANTS),
+    ("pendulum", "roughness"): {"std3_s_fix", "std3_s_lin", "std3_c_lin"},
+    ("walker2d", "roughness"): {"std3_c_lin"},
+    ("mountain_car_continuous", "roughness"): {
+        "std3_s_fix",
+        "std3_s_lin",
+        "std3_c_fix",
+        "std3_c_lin",
+    },
+    ("inverted_pendulum_swingup", "roughness"): {"std3_s_fix", "std3_c_fix"},
+}
+# Bipedal, Lunar and Minitaur rows of Table 2 (envs we do not have), for the # Best row.
+OTHER_ENVS = {
+    "bipedal": (
+        "0.00 0.88 -3.45 1.02 -0.24 1.24 -0.09 2.09 2.95 0.61 2.99 0.56 1.74 0.39",
+        "0.00 7.61 -85.31 2.40 -84.45 3.05 -48.76 4.46 -82.08 4.78 -85.59 2.54 -53.15 5.64",
+    ),
+    "lunar": (
+        "0.00 2.88 5.02 1.75 1.60 4.49 1.51 2.10 5.91 4.24 1.94 3.11 2.30 2.70",
+        "0.00 32.70 -96.79 1.11 -96.96 1.26 -48.66 18.96 -91.13 2.44 -92.04 3.19 -48.00 25.37",
+    ),
+    "minitaur": (
+        "0.00 15.42 -27.89 32.24 -23.32 22.35 3.15 27.48 25.84 9.73 -3.03 26.09 19.75 6.22",
+        "0.00 16.36 -82.00 5.70 -76.02 6.79 -49.75 4.14 -59.03 4.63 -66.41 11.81 -52.63 4.38",
+    ),
+}
+
+
+@pytest.mark.parametrize("env, metric", sorted(PAPER_BOLD))
+def test_bold_rule_reproduces_the_papers_bold_cells(env, metric):
+    cells = t2.PAPER_TABLE2[env][metric]
+    assert t2.bold_cells(cells, higher_is_better=metric == "performance") == PAPER_BOLD[env, metric]
+
+
+def test_best_row_of_the_paper():
+    table = dict(t2.PAPER_TABLE2)
+    for env, rows in OTHER_ENVS.items():
+        table[env] = {m: t2._paper_cells(r) for m, r in zip(t2.METRICS, rows)}
+    counts = t2.best_counts(table)
+    # The paper's row: – 2 2 –(4) 1 5 –(5). The rule reproduces the bold cells of 18 of the
+    # 20 rows; the two others add one each here: IDP performance is a tie after rounding
+    # (C,fix −0.02 ± 0.03 against TD3's 0.00 ± 0.02), and on Lunar C,adapt (+2.30) lies within
+    # the best's std (C,fix +5.91 ± 4.24) but is not bold in the paper.
+    expected = dict(td3=0, std3_s_fix=2, std3_s_lin=2, std3_s_adapt=4, std3_c_fix=1 + 1)
+    expected.update(std3_c_lin=5, std3_c_adapt=5 + 1)
+    assert counts == expected
+
+
+def test_plans_cover_every_variant_with_td3_in_each_group():
+    for plans in t2.SCALES.values():
+        for plan in plans.values():
+            assert {v for g in plan.groups for v in g} == set(t2.ALL_VARIANTS)
+            assert all(g[0] == "td3" for g in plan.groups)
+    assert set(t2.SCALES["paper"]) == set(t2.PAPER_NAMES)
+    with pytest.raises(ValueError, match="seven variants"):
+        t2.EnvPlan("pendulum", "quick", 1, groups=(("td3", "std3_c_lin"),))
+
+
+def _read(path):
+    return pathlib.Path(path).read_text()
+
+
+TINY = [
+    "--set", "warmup_steps=200", "--set", "eval_every=100", "--set", "eval_episodes=1",
+    "--set", "batch_size=16", "--set", "buffer_size=400",
+    "--set", "actor_hidden=16,16", "--set", "critic_hidden=16,16",
+]  # fmt: skip
+
+
+def test_tiny_paper_scale_run_writes_the_table_from_raw_metrics(tmp_path, monkeypatch):
+    monkeypatch.setitem(
+        t2.SCALES["paper"],
+        "pendulum",
+        t2.EnvPlan("pendulum", "paper", seeds=2, groups=t2._SPLIT),
+    )
+    work, results = str(tmp_path / "work"), str(tmp_path / "results")
+    args = ["--scale", "paper", "--envs", "pendulum", "--total-steps", "400", *TINY]
+    args += ["--work", work, "--results", results]
+    t2.main(args)
+    env_dir = os.path.join(results, "paper", "pendulum")
+    assert sorted(os.listdir(env_dir)) == ["group1", "group2"]
+    for group in ("group1", "group2"):
+        assert sorted(os.listdir(os.path.join(env_dir, group))) == [
+            "config.json", "metrics.csv", "summary.json", "timing.json"
+        ]  # fmt: skip
+    report = json.loads(_read(os.path.join(results, "table2_paper.json")))
+    entry = report["envs"]["pendulum"]
+    assert entry["seeds"] == [0, 1] and entry["total_steps"] == 400
+    assert set(entry["relative"]["roughness"]) == set(t2.ALL_VARIANTS)
+    # Every cell recomputes from the committed metrics.csv with the documented protocol.
+    rows = []
+    for group in ("group1", "group2"):
+        mine = read_metrics(os.path.join(env_dir, group, "metrics.csv"))
+        rows += [r for r in mine if r["variant"] != "td3" or group == "group1"]
+    recomputed = summary.summarize(rows, t2.ALL_VARIANTS, [0, 1], 400, 5, 0.2)
+    for v in t2.ALL_VARIANTS:
+        s = recomputed["variants"][v]
+        mean, std = entry["relative"]["performance"][v]
+        assert mean == pytest.approx(s["reward_per_step_change_pct"])
+        assert std == pytest.approx(s["reward_per_step_std_pct"])
+        assert entry["relative"]["roughness"][v][0] == pytest.approx(s["roughness_change_pct"])
+    assert entry["relative"]["performance"]["td3"][0] == 0.0
+    assert entry["paper"]["roughness"]["std3_c_lin"] == [-98.74, 0.74]
+    markdown = _read(os.path.join(results, "table2_paper.md"))
+    assert "(paper -98.74 ± 0.74)" in markdown and "# Best over the 1 complete envs" in markdown
+    assert os.path.getsize(os.path.join(results, "fig5_paper_pendulum.png")) > 10_000
+
+    # A second call finds both groups trained and leaves the results as they are.
+    before = _read(os.path.join(env_dir, "group2", "timing.json"))
+    t2.main(args)
+    assert _read(os.path.join(env_dir, "group2", "timing.json")) == before
+    # TD3 rows that differ between groups (not one seed set) are refused.
+    path = os.path.join(env_dir, "group2", "metrics.csv")
+    lines = _read(path).splitlines()
+    header, first = lines[0].split(","), lines[1].split(",")
+    first[header.index("eval_return")] = "0.0"
+    pathlib.Path(path).write_text("\n".join([lines[0], ",".join(first), *lines[2:]]) + "\n")
+    with pytest.raises(ValueError, match="TD3's rows differ"):
+        t2.build_table(results, "paper")
+
+
+def test_unfinished_group_needs_resume(tmp_path):
+    work = tmp_path / "work" / "cpu" / "pendulum" / "all"
+    work.mkdir(parents=True)
+    (work / "stray").write_text("x")
+    with pytest.raises(SystemExit, match="--resume or --overwrite"):
+        t2.main(["--envs", "pendulum", "--work", str(tmp_path / "work"), *TINY,
+                 "--total-steps", "400", "--results", str(tmp_path / "r")])  # fmt: skip
+
+
+def test_unknown_env_is_refused():
+    with pytest.raises(SystemExit):
+        t2.parse_args(["--scale", "cpu", "--envs", "hopper"])
+
+
+def test_exponential_smoothing_known_values():
+    from std3_jax.plots import exponential_smoothing
+
+    out = exponential_smoothing(np.array([[0.0, 10.0, 10.0]]), alpha=0.1)
+    np.testing.assert_allclose(out, [[0.0, 1.0, 1.9]])
