@@ -367,6 +367,14 @@ def write_table(results_dir: str, scale: str) -> list[str]:
         seeds = len(loaded["seeds"])
         title = f"{env}, {seeds} seeds, {loaded['total_steps']} steps"
         written.append(plots.write_smoothed_curves(path, loaded["rows"], loaded["variants"], title))
+        adaptive = [v for v in ADAPTIVE if v in loaded["variants"]]
+        if adaptive:
+            config = loaded["config"]
+            path = os.path.join(results_dir, f"adaptive{suffix}_{env}.png")
+            band = (config.rho_min, config.rho_max)
+            written.append(
+                plots.write_adaptive_weights(path, loaded["rows"], adaptive, band, title)
+            )
     return written
 
 

@@ -120,3 +120,42 @@ def write_smoothed_curves(
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
+
+
+def write_adaptive_weights(
+    path: str,
+    rows: Sequence[dict[str, Any]],
+    variants: Sequence[str],
+    rho_band: tuple[float, float],
+    title: str,
+) -> str:
+    """λ_k (left, log scale) and ρ̃ (right) of each seed of the adaptive `variants` over
+    training, with the band [ρ_m, ρ_M] that the schedule steers ρ̃ into (sec. 4.2)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    for color, variant in zip(colors, variants):
+        for ax, column in zip(axes, ("smoothing_weight", "eval_roughness")):
+            steps, table = _curves(rows, variant, column)
+            for i, seed_values in enumerate(table):
+                label = variant if i == 0 else None
+                ax.plot(steps, seed_values, color=color, lw=0.9, alpha=0.8, label=label)
+    rho_min, rho_max = rho_band
+    axes[1].axhspan(rho_min, rho_max, color="grey", alpha=0.25, label="[ρ_m, ρ_M]")
+    axes[0].set_ylabel("smoothing weight λ_k")
+    axes[0].set_yscale("log")
+    axes[1].set_ylabel("roughness ρ̃ (eq. 7)")
+    axes[1].set_yscale("log")
+    for ax in axes:
+        ax.set_xlabel("environment steps")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.suptitle(f"{title}: adaptive schedule, one line per seed")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

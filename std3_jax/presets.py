@@ -60,18 +60,30 @@ _NORMALIZATION = {
 # 100 000 every seed of td3 and std3_c_lin holds the pole up (~960 of 1000).
 #
 # Adaptive thresholds calibrated on our envs as sec. 5.2 does on PyBullet's: ρ_M ≈ ½ of TD3's
-# roughness ρ̃ at this budget (summary protocol, 3 seeds), ρ_m ≈ 0.9 ρ_M. The paper's
-# Table 1 values (`paper` preset) are for the paper's dynamics and budgets.
-#   pendulum: TD3 ρ̃ = 0.372 ± 0.160 (README default run, 25 000 steps) → ρ_M 0.19, ρ_m 0.17
-#   inverted_pendulum_swingup: TD3 ρ̃ = 0.104 ± 0.112 (100 000 steps) → ρ_M 0.05, ρ_m 0.045
-_QUICK: dict[str, dict[str, Any]] = {
-    "pendulum": dict(
-        total_steps=25_000, warmup_steps=10_000, eval_every=500, rho_min=0.17, rho_max=0.19
-    ),
-    "inverted_pendulum_swingup": dict(
-        total_steps=100_000, warmup_steps=5_000, eval_every=5_000, rho_min=0.045, rho_max=0.05
-    ),
+# roughness ρ̃ at the CPU budget and ρ_m ≈ 0.9 ρ_M (`calibrated_thresholds`). The measurement
+# is TD3's pooled ρ̃ under the summary protocol (best 5 evaluations in the last 20 %), seeds
+# 0-2. The paper's Table 1 values stay in the `paper` preset: they are for its dynamics.
+TD3_ROUGHNESS: dict[str, float] = {
+    "pendulum": 0.372,  # ± 0.160, the README default run (25 000 steps) → ρ_M 0.19, ρ_m 0.17
+    "inverted_pendulum_swingup": 0.104,  # ± 0.112 at 100 000 steps → ρ_M 0.052, ρ_m 0.047
 }
+
+
+def calibrated_thresholds(td3_roughness: float) -> tuple[float, float]:
+    """(ρ_m, ρ_M) from TD3's measured roughness: ρ_M = ½ ρ̃_TD3, ρ_m = 0.9 ρ_M (sec. 5.2),
+    each to two significant digits."""
+    if not td3_roughness > 0:
+        raise ValueError(f"TD3's roughness must be positive, got {td3_roughness}")
+    rho_max = float(f"{0.5 * td3_roughness:.2g}")
+    return float(f"{0.9 * rho_max:.2g}"), rho_max
+
+
+_QUICK: dict[str, dict[str, Any]] = {
+    "pendulum": dict(total_steps=25_000, warmup_steps=10_000, eval_every=500),
+    "inverted_pendulum_swingup": dict(total_steps=100_000, warmup_steps=5_000, eval_every=5_000),
+}
+for _env, _roughness in TD3_ROUGHNESS.items():
+    _QUICK[_env]["rho_min"], _QUICK[_env]["rho_max"] = calibrated_thresholds(_roughness)
 _QUICK_DEFAULT = dict(total_steps=30_000, warmup_steps=5_000, eval_every=5_000)
 
 

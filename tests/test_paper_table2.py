@@ -123,7 +123,8 @@ def test_tiny_paper_scale_run_writes_the_table_from_raw_metrics(tmp_path, monkey
     assert entry["paper"]["roughness"]["std3_c_lin"] == [-98.74, 0.74]
     markdown = _read(os.path.join(results, "table2_paper.md"))
     assert "(paper -98.74 ± 0.74)" in markdown and "# Best over the 1 complete envs" in markdown
-    assert os.path.getsize(os.path.join(results, "fig5_paper_pendulum.png")) > 10_000
+    for png in ("fig5_paper_pendulum.png", "adaptive_paper_pendulum.png"):
+        assert os.path.getsize(os.path.join(results, png)) > 10_000
 
     # A second call finds both groups trained and leaves the results as they are.
     before = _read(os.path.join(env_dir, "group2", "timing.json"))

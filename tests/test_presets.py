@@ -42,9 +42,30 @@ def test_quick_preset_is_a_smaller_valid_budget(env: str) -> None:
     assert quick.warmup_steps + quick.num_chunks * quick.eval_every == quick.total_steps
     assert quick.total_steps < paper.total_steps
     assert quick.num_chunks >= 1
-    # Only the budget differs: the method's hyperparameters are the paper's.
-    same = ("gamma", "buffer_size", "noise_type", "fix_weight", "f_p1", "rho_min")
+    # Only the budget (and the calibrated thresholds) differ: the method's hyperparameters
+    # are the paper's.
+    same = ("gamma", "buffer_size", "noise_type", "fix_weight", "f_p1", "lin_max_weight")
     assert all(getattr(quick, k) == getattr(paper, k) for k in same)
+    if env not in presets.TD3_ROUGHNESS:
+        assert (quick.rho_min, quick.rho_max) == (paper.rho_min, paper.rho_max)
+
+
+@pytest.mark.parametrize(
+    "env, expected",
+    [("pendulum", (0.17, 0.19)), ("inverted_pendulum_swingup", (0.047, 0.052))],
+)
+def test_quick_thresholds_are_calibrated_on_td3s_roughness(env, expected) -> None:
+    quick = presets.preset(env, "quick")
+    assert (quick.rho_min, quick.rho_max) == expected
+    # sec. 5.2: ρ_M about half of TD3's roughness, ρ_m about 90 % of ρ_M.
+    assert quick.rho_max == pytest.approx(presets.TD3_ROUGHNESS[env] / 2, rel=0.05)
+    assert quick.rho_min == pytest.approx(0.9 * quick.rho_max, rel=0.05)
+    assert presets.preset(env, "paper").rho_max == 0.1  # the paper's Table 1 stays
+
+
+def test_calibration_rejects_a_non_positive_roughness() -> None:
+    with pytest.raises(ValueError, match="positive"):
+        presets.calibrated_thresholds(0.0)
 
 
 def test_unknown_preset_lists_the_valid_ones() -> None:
