@@ -185,7 +185,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         parser.error(f"unknown backends {unknown}; valid: {BACKENDS}")
 
     results: list[dict[str, Any]] = []
-    for name in args.envs:
+    for name in [] if args.agreement else args.envs:  # --agreement: no timing
         backends = args.backends if name in BRAX_NAMES else [None]
         for backend in backends:
             steps_per_s_1 = None
