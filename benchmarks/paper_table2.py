@@ -448,16 +448,21 @@ def train_group(
     return time.time() - start
 
 
+def _previous_wall_s(work: str) -> float:
+    """Wall time of the earlier, interrupted sessions of the group in `work`."""
+    path = os.path.join(work, "paper_table2_timing.json")
+    if not os.path.exists(path):
+        return 0.0
+    with open(path) as f:
+        return float(json.load(f)["wall_s"])
+
+
 def collect(work: str, dest: str, wall_s: float, command: str) -> None:
     """Copy a finished group's raw files to `dest` with its timing (added to the previous
     sessions' wall time when the group was resumed)."""
     os.makedirs(dest, exist_ok=True)
     timing_path = os.path.join(dest, "timing.json")
-    previous = 0.0
-    work_timing = os.path.join(work, "paper_table2_timing.json")
-    if os.path.exists(work_timing):
-        with open(work_timing) as f:
-            previous = json.load(f)["wall_s"]
+    previous = _previous_wall_s(work)
     for name in RAW_FILES:
         shutil.copyfile(os.path.join(work, name), os.path.join(dest, name))
     timing = {
@@ -472,10 +477,7 @@ def collect(work: str, dest: str, wall_s: float, command: str) -> None:
 def _record_partial(work: str, wall_s: float) -> None:
     """Keep an interrupted group's wall time in its run directory for the resume."""
     path = os.path.join(work, "paper_table2_timing.json")
-    previous = 0.0
-    if os.path.exists(path):
-        with open(path) as f:
-            previous = json.load(f)["wall_s"]
+    previous = _previous_wall_s(work)
     if os.path.isdir(work):
         write_atomic(path, json.dumps({"wall_s": previous + wall_s}) + "\n")
 

@@ -9,6 +9,16 @@ from typing import Any
 import numpy as np
 
 
+def _pyplot() -> Any:
+    """matplotlib.pyplot on the file-only Agg backend (imported late: only plots need it)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
 def _curves(rows: Sequence[dict[str, Any]], variant: str, column: str):
     mine = [r for r in rows if r["variant"] == variant]
     steps = sorted({int(r["step"]) for r in mine})
@@ -27,10 +37,7 @@ def write_plots(
     env: str,
 ) -> list[str]:
     """Write learning_curves.png, roughness.png, smoothing_weight.png, actions.png."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = _pyplot()
 
     written = []
     for column, fname, ylabel, log in [
@@ -93,10 +100,7 @@ def write_smoothed_curves(
 ) -> str:
     """Fig. 5 of the paper: exponentially smoothed (α) evaluation return (left) and roughness
     ρ̃ (right) per variant, the mean over seeds with a min–max band; written to `path`."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = _pyplot()
 
     fig, axes = plt.subplots(1, 2, figsize=(11, 4))
     for variant in variants:
@@ -131,10 +135,7 @@ def write_adaptive_weights(
 ) -> str:
     """λ_k (left, log scale) and ρ̃ (right) of each seed of the adaptive `variants` over
     training, with the band [ρ_m, ρ_M] that the schedule steers ρ̃ into (sec. 4.2)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = _pyplot()
 
     fig, axes = plt.subplots(1, 2, figsize=(11, 4))
     colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
