@@ -47,7 +47,7 @@ from std3_jax import experiment, plots, summary
 from std3_jax.config import TrainConfig
 from std3_jax.errors import ConfigError, Std3Error
 from std3_jax.machine import machine_info
-from std3_jax.rundir import RunDir, read_metrics, spec_from_json, write_atomic
+from std3_jax.rundir import RunDir, write_atomic
 from std3_jax.variants import VARIANTS
 
 if __package__:
@@ -216,14 +216,14 @@ def load_env_results(env_dir: str) -> dict[str, Any] | None:
     config = None
     for group in groups:
         path = os.path.join(env_dir, group)
-        with open(os.path.join(path, "config.json")) as f:
-            spec = spec_from_json(json.load(f), os.path.join(path, "config.json"))
+        group_dir = RunDir(path)
+        spec = group_dir.read_spec()
         config = spec.config
         if seeds is None:
             seeds, total_steps = spec.seeds, spec.config.total_steps
         elif spec.seeds != seeds or spec.config.total_steps != total_steps:
             raise ValueError(f"{path}: seeds or total_steps differ from the env's other groups")
-        group_rows = read_metrics(os.path.join(path, "metrics.csv"))
+        group_rows = group_dir.read_metrics()
         mine = [r for r in group_rows if r["variant"] == "td3"]
         if td3_rows is None:
             td3_rows = mine
@@ -252,16 +252,19 @@ def _cell(mean: float, std: float, bold: bool) -> str:
     return f"**{text}**" if bold else text
 
 
-def build_table(results_dir: str, scale: str) -> tuple[str, dict[str, Any]]:
-    """table2 markdown and JSON of every env with results under `results_dir/scale`."""
+def load_results(results_dir: str, scale: str) -> dict[str, dict[str, Any]]:
+    """`load_env_results` of every env with results under `results_dir/scale`."""
     scale_dir = os.path.join(results_dir, scale)
     envs = sorted(os.listdir(scale_dir)) if os.path.isdir(scale_dir) else []
+    loaded = {env: load_env_results(os.path.join(scale_dir, env)) for env in envs}
+    return {env: results for env, results in loaded.items() if results is not None}
+
+
+def build_table(results: Mapping[str, Mapping[str, Any]], scale: str) -> tuple[str, dict[str, Any]]:
+    """table2 markdown and JSON of the envs' `load_results`."""
     report: dict[str, Any] = {"scale": scale, "envs": {}}
     complete: dict[str, dict[str, dict[str, tuple[float, float]]]] = {}
-    for env in envs:
-        loaded = load_env_results(os.path.join(scale_dir, env))
-        if loaded is None:
-            continue
+    for env, loaded in results.items():
         best, last = summary.default_protocol(env)
         env_summary = summary.summarize(
             loaded["rows"], loaded["variants"], loaded["seeds"], loaded["total_steps"], best, last
@@ -354,15 +357,14 @@ def _markdown(report: dict[str, Any], complete: Mapping[str, Any]) -> str:
 def write_table(results_dir: str, scale: str) -> list[str]:
     """Rewrite table2[_SCALE].md/.json and the Fig. 5 PNG of each env from the results;
     returns the paths written."""
-    markdown, report = build_table(results_dir, scale)
+    results = load_results(results_dir, scale)
+    markdown, report = build_table(results, scale)
     suffix = "" if scale == "cpu" else f"_{scale}"
     stem = os.path.join(results_dir, f"table2{suffix}")
     write_atomic(stem + ".md", markdown)
     write_atomic(stem + ".json", json.dumps(report, indent=2) + "\n")
     written = [stem + ".md", stem + ".json"]
-    for env in report["envs"]:
-        loaded = load_env_results(os.path.join(results_dir, scale, env))
-        assert loaded is not None
+    for env, loaded in results.items():
         path = os.path.join(results_dir, f"fig5{suffix}_{env}.png")
         seeds = len(loaded["seeds"])
         title = f"{env}, {seeds} seeds, {loaded['total_steps']} steps"
@@ -402,13 +404,14 @@ def _state(run_dir: RunDir, total_steps: int) -> str:
 def progress_hook(work: str, total_steps: int, every_s: float = 60.0) -> Callable[[Any], None]:
     """A hook that prints, at most every `every_s`, the step and each variant's mean eval
     return, so that a background job's log shows where it is."""
-    start, last = time.time(), [0.0]
+    start, last = time.time(), 0.0
 
     def hook(report: Any) -> None:
+        nonlocal last
         now = time.time()
-        if now - last[0] < every_s and report.step < total_steps:
+        if now - last < every_s and report.step < total_steps:
             return
-        last[0] = now
+        last = now
         by_variant: dict[str, list[float]] = {}
         for row in report.rows:
             by_variant.setdefault(row["variant"], []).append(row["eval_return"])

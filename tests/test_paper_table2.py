@@ -137,7 +137,7 @@ def test_tiny_paper_scale_run_writes_the_table_from_raw_metrics(tmp_path, monkey
     first[header.index("eval_return")] = "0.0"
     pathlib.Path(path).write_text("\n".join([lines[0], ",".join(first), *lines[2:]]) + "\n")
     with pytest.raises(ValueError, match="TD3's rows differ"):
-        t2.build_table(results, "paper")
+        t2.load_results(results, "paper")
 
 
 def test_unfinished_group_needs_resume(tmp_path):
