@@ -91,6 +91,21 @@ def exponential_smoothing(values: np.ndarray, alpha: float = 0.1) -> np.ndarray:
     return out
 
 
+def _save_beside_roughness(plt: Any, fig: Any, axes: Any, suptitle: str, path: str) -> str:
+    """Finish a two-panel figure over environment steps whose right panel is ρ̃ (log
+    scale), write it to `path` and close it."""
+    axes[1].set_ylabel("roughness ρ̃ (eq. 7)")
+    axes[1].set_yscale("log")
+    for ax in axes:
+        ax.set_xlabel("environment steps")
+        ax.grid(alpha=0.3)
+    fig.suptitle(suptitle)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
 def write_smoothed_curves(
     path: str,
     rows: Sequence[dict[str, Any]],
@@ -113,17 +128,9 @@ def write_smoothed_curves(
             low, high = smoothed.min(axis=0), smoothed.max(axis=0)
             ax.fill_between(steps, low, high, color=line.get_color(), alpha=0.15)
     axes[0].set_ylabel("evaluation return")
-    axes[1].set_ylabel("roughness ρ̃ (eq. 7)")
-    axes[1].set_yscale("log")
-    for ax in axes:
-        ax.set_xlabel("environment steps")
-        ax.grid(alpha=0.3)
     axes[0].legend(fontsize=8)
-    fig.suptitle(f"{title} (α = {alpha} smoothing; mean, band = min–max over seeds)")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    suptitle = f"{title} (α = {alpha} smoothing; mean, band = min–max over seeds)"
+    return _save_beside_roughness(plt, fig, axes, suptitle, path)
 
 
 def write_adaptive_weights(
@@ -149,14 +156,8 @@ def write_adaptive_weights(
     axes[1].axhspan(rho_min, rho_max, color="grey", alpha=0.25, label="[ρ_m, ρ_M]")
     axes[0].set_ylabel("smoothing weight λ_k")
     axes[0].set_yscale("log")
-    axes[1].set_ylabel("roughness ρ̃ (eq. 7)")
-    axes[1].set_yscale("log")
     for ax in axes:
-        ax.set_xlabel("environment steps")
-        ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
-    fig.suptitle(f"{title}: adaptive schedule, one line per seed")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save_beside_roughness(
+        plt, fig, axes, f"{title}: adaptive schedule, one line per seed", path
+    )

@@ -82,8 +82,6 @@ _QUICK: dict[str, dict[str, Any]] = {
     "pendulum": dict(total_steps=25_000, warmup_steps=10_000, eval_every=500),
     "inverted_pendulum_swingup": dict(total_steps=100_000, warmup_steps=5_000, eval_every=5_000),
 }
-for _env, _roughness in TD3_ROUGHNESS.items():
-    _QUICK[_env]["rho_min"], _QUICK[_env]["rho_max"] = calibrated_thresholds(_roughness)
 _QUICK_DEFAULT = dict(total_steps=30_000, warmup_steps=5_000, eval_every=5_000)
 
 
@@ -96,4 +94,6 @@ def preset(env: str, name: str = "quick") -> TrainConfig:
     values.update(_NORMALIZATION.get(env, {}))
     if name == "quick":
         values.update(_QUICK.get(env, _QUICK_DEFAULT))
+        if env in TD3_ROUGHNESS:
+            values["rho_min"], values["rho_max"] = calibrated_thresholds(TD3_ROUGHNESS[env])
     return TrainConfig(env=env, **values)
