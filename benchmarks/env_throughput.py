@@ -27,7 +27,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import envs
-from envs.brax_envs import BACKENDS, DEFAULT_BACKENDS
+from envs.brax_envs import BACKENDS, DEFAULT_BACKENDS, RESCALED_IN_STEP
 from std3_jax.machine import machine_info
 
 if __package__:
@@ -103,18 +103,23 @@ def measure(
     }
 
 
+def _initial_q(name: str, env: Any) -> np.ndarray:
+    q0 = np.array(env.sys.init_q)
+    if name == "inverted_pendulum_swingup":
+        q0[1] = np.pi  # it starts hanging
+    return q0
+
+
 def final_positions(name: str, backend: str, seconds: float = 1.0) -> np.ndarray:
     """Joint positions q after `seconds` of simulated time under the constant action 0.5,
     starting at rest from the model's initial pose (no reset noise)."""
     env = envs.make(name, backend=backend).unwrapped
     steps = int(round(seconds / float(env.dt)))
     action = 0.5 * jnp.ones(env.action_size)
+    q0 = jnp.asarray(_initial_q(name, env))
 
     def run(key):
         state = env.reset(key)
-        q0 = env.sys.init_q
-        if name == "inverted_pendulum_swingup":
-            q0 = q0.at[1].set(jnp.pi)
         state = state.replace(pipeline_state=env.pipeline_init(q0, jnp.zeros(env.sys.qd_size())))
         state = jax.lax.fori_loop(0, steps, lambda _, s: env.step(s, action), state)
         return state.pipeline_state.q
@@ -122,18 +127,37 @@ def final_positions(name: str, backend: str, seconds: float = 1.0) -> np.ndarray
     return np.asarray(jax.jit(run)(jax.random.PRNGKey(0)))
 
 
+def mujoco_final_positions(name: str, seconds: float = 1.0) -> np.ndarray:
+    """The same experiment as `final_positions` in MuJoCo itself (the C library, `mj_step`)
+    on the env's own MJCF model with its own solver options and timestep, in float64."""
+    import mujoco
+
+    env = envs.make(name, backend="generalized").unwrapped
+    model = env.sys.mj_model
+    data = mujoco.MjData(model)
+    data.qpos[:] = _initial_q(name, env)
+    data.qvel[:] = 0.0
+    action = np.full(model.nu, 0.5)
+    if name in RESCALED_IN_STEP or name == "inverted_pendulum_swingup":
+        low, high = model.actuator_ctrlrange.T  # the env maps [-1, 1] onto ctrl_range
+        action = low + (action + 1.0) * 0.5 * (high - low)
+    data.ctrl[:] = action
+    for _ in range(int(round(seconds / model.opt.timestep))):
+        mujoco.mj_step(model, data)
+    return np.array(data.qpos)
+
+
 def agreement_with_mujoco(name: str, backends: list[str], seconds: float) -> dict[str, float | str]:
-    """Per backend, ||q_T − q_T(mjx)|| / ||q_T(mjx) − q_0||: how far each Brax pipeline's
-    motion is from MuJoCo's (the mjx backend) after `seconds` of the same open-loop action.
+    """Per backend, ||q_T − q_T(MuJoCo)|| / ||q_T(MuJoCo) − q_0||: how far each Brax
+    pipeline's motion is from MuJoCo's own (`mujoco_final_positions`) after `seconds` of the
+    same open-loop action. mjx is MuJoCo's JAX port, but Brax runs some tasks on it with
+    fewer solver iterations (ant: 1), so it is measured like the others.
 
     A rough indicator only: keep `seconds` short, since joint limits, rail ends and
     contacts (handled differently by each pipeline) soon make the motions diverge.
     """
-    reference = final_positions(name, "mjx", seconds)
-    env = envs.make(name, backend="mjx").unwrapped
-    q0 = np.array(env.sys.init_q)
-    if name == "inverted_pendulum_swingup":
-        q0[1] = np.pi
+    reference = mujoco_final_positions(name, seconds)
+    q0 = _initial_q(name, envs.make(name, backend="generalized").unwrapped)
     scale = max(float(np.linalg.norm(reference - q0)), 1e-3)
     out: dict[str, float | str] = {}
     for backend in backends:
@@ -175,7 +199,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     parser.add_argument(
         "--agreement",
         action="store_true",
-        help="also report each backend's distance from MuJoCo (mjx) motion; no timing",
+        help="report each backend's distance from MuJoCo's own motion (mj_step) instead of timing",
     )
     parser.add_argument("--agreement-seconds", type=float, default=0.25)
     parser.add_argument("--out", default=None, help="also write the JSON to this file")
@@ -224,7 +248,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         for name in args.envs:
             if name in BRAX_NAMES and name != "swimmer":  # swimmer: generalized only
                 agreement[name] = agreement_with_mujoco(name, args.backends, args.agreement_seconds)
-                print(f"{name} agreement with mjx: {agreement[name]}", file=sys.stderr, flush=True)
+                print(f"{name} vs MuJoCo: {agreement[name]}", file=sys.stderr, flush=True)
     report = _report(args, results)
     if agreement:
         report["agreement_with_mujoco"] = agreement

@@ -95,6 +95,7 @@ SCALES: dict[str, dict[str, EnvPlan]] = {
             # TD3 when training ends (results/RESULTS.md, "The supervised variants").
             EnvPlan("pendulum", "quick", seeds=5, changes={"total_steps": 50_000}),
             EnvPlan("inverted_pendulum_swingup", "quick", seeds=3, groups=_SPLIT),
+            EnvPlan("inverted_double_pendulum", "quick", seeds=3, groups=_SPLIT),
         )
     },
     "paper": {

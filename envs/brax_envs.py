@@ -24,15 +24,24 @@ from envs.registry import PHYSICS_BACKENDS, check_backend
 
 BACKENDS = PHYSICS_BACKENDS
 
-# Default backend per env: the one with the most env-steps/s at 64 vmapped envs (it also
-# wins at 1 and 8 envs) in `python -m benchmarks.env_throughput` (jit of a 200-step
-# lax.scan, compile excluded, best of >= 3 runs), measured 2026-12-14 on the 2-core
-# x86_64 CPU dev container shared with other jobs (JAX 0.10.2, Brax 0.14.2, MuJoCo 4.0.1);
-# the table is in the README's benchmark section. Two exceptions: Brax's swimmer only
-# runs on generalized, and the swing-up excludes spring (its soft rail limit lets the cart
-# run 1 m past the rail end and the pole spin at 100 rad/s under random actions), so it
-# takes the fastest of the others, mjx. Spring and positional are also the least faithful
-# to MuJoCo (`--agreement` in the benchmark); pass `backend=` to choose another.
+# Default backend per env. The paper's locomotion tasks (hopper, walker2d, ant) take the
+# backend whose motion is closest to MuJoCo's own (`python -m benchmarks.env_throughput
+# --agreement`: ||q_T - q_T(mj_step)|| / ||q_T(mj_step) - q_0|| after 0.25 s / 1 s of the same
+# constant action, MuJoCo 4.0.1, Brax 0.14.2): mjx, at 0.004 / 0.000001 on hopper,
+# 0.00007 / 0.0002 on walker2d and 0.026 / 0.024 on ant, where generalized is at
+# 0.016 / 0.016, 0.84 / 3.5 and 0.79 / 1.2 and spring at 0.15 / 0.90, 0.41 / 0.57 and
+# 0.16 / 0.18. Faithful dynamics matter more than speed there: at one env per run the env
+# is at most about a fifth of the training time (`benchmarks/learning_envs.py`).
+#
+# The others take the one with the most env-steps/s at 64 vmapped envs (it also wins at 1
+# and 8 envs) in `python -m benchmarks.env_throughput` (jit of a 200-step lax.scan, compile
+# excluded, best of >= 3 runs), measured 2026-12-14 on the 2-core x86_64 CPU dev container
+# shared with other jobs (JAX 0.10.2, Brax 0.14.2, MuJoCo 4.0.1); the table is in the
+# README's benchmark section. Two exceptions: Brax's swimmer only runs on generalized, and
+# the swing-up excludes spring (its soft rail limit lets the cart run 1 m past the rail end
+# and the pole spin at 100 rad/s under random actions), so it takes the fastest of the
+# others, mjx. Spring and positional are also the least faithful to MuJoCo; pass `backend=`
+# to choose another.
 # inverted_pendulum and inverted_double_pendulum are chosen by learning, not speed
 # (`benchmarks/learning_envs.py`, TD3, 3 seeds, 30 000 steps, quick preset): the best eval
 # returns per seed were 1000, 1000, 1000 on generalized against 76, 69, 70 on spring for the
@@ -40,9 +49,9 @@ BACKENDS = PHYSICS_BACKENDS
 # per run the trainer is not env-bound: the spring runs took 196 s and 240 s of wall time,
 # the generalized ones 269 s and 252 s, though spring steps 2-5x faster alone.
 DEFAULT_BACKENDS: dict[str, str] = {
-    "ant": "spring",
+    "ant": "mjx",
     "halfcheetah": "spring",
-    "hopper": "spring",
+    "hopper": "mjx",
     "humanoid": "spring",
     "humanoidstandup": "spring",
     "inverted_pendulum": "generalized",
@@ -50,12 +59,12 @@ DEFAULT_BACKENDS: dict[str, str] = {
     "pusher": "spring",
     "reacher": "spring",
     "swimmer": "generalized",
-    "walker2d": "spring",
+    "walker2d": "mjx",
     "inverted_pendulum_swingup": "mjx",
 }
 
 # Tasks whose `step` maps an action in [-1, 1] onto the actuator ctrl_range itself.
-_RESCALED_IN_STEP = frozenset({"humanoid", "humanoidstandup", "inverted_pendulum", "pusher"})
+RESCALED_IN_STEP = frozenset({"humanoid", "humanoidstandup", "inverted_pendulum", "pusher"})
 
 
 class _NumpyWithOldClip:
@@ -91,7 +100,7 @@ def default_backend(name: str) -> str:
 def brax_action_bounds(name: str, env: PipelineEnv) -> tuple[np.ndarray, np.ndarray]:
     """(low, high) of the action box that `env.step` accepts with full authority."""
     ones = np.ones((env.action_size,), dtype=np.float32)
-    if name in _RESCALED_IN_STEP:
+    if name in RESCALED_IN_STEP:
         return -ones, ones
     ctrl_range = np.asarray(env.sys.actuator.ctrl_range, dtype=np.float32)
     low = np.where(np.isfinite(ctrl_range[:, 0]), ctrl_range[:, 0], -ones)

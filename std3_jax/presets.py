@@ -57,7 +57,9 @@ _NORMALIZATION = {
 
 # CPU-sized budgets that still show the method's effect. The swing-up's is measured (README,
 # "Learning on the swing-up"): at 30 000 steps one TD3 seed in three is still hanging; at
-# 100 000 every seed of td3 and std3_c_lin holds the pole up (~960 of 1000).
+# 100 000 every seed of td3 and std3_c_lin holds the pole up (~960 of 1000). The double
+# pendulum's too (results/RESULTS.md): at 30 000 steps TD3's best evaluations are 2 000-3 000
+# of about 9 360; at 100 000 every seed holds both poles up from 45 000 steps on.
 #
 # Adaptive thresholds calibrated on our envs as sec. 5.2 does on PyBullet's: ρ_M ≈ ½ of TD3's
 # roughness ρ̃ at the CPU budget and ρ_m ≈ 0.9 ρ_M (`calibrated_thresholds`). The measurement
@@ -66,6 +68,8 @@ _NORMALIZATION = {
 TD3_ROUGHNESS: dict[str, float] = {
     "pendulum": 0.372,  # ± 0.160, the README default run (25 000 steps) → ρ_M 0.19, ρ_m 0.17
     "inverted_pendulum_swingup": 0.104,  # ± 0.112 at 100 000 steps → ρ_M 0.052, ρ_m 0.047
+    # ± 0.113 at 100 000 steps, generalized backend → ρ_M 0.052, ρ_m 0.047
+    "inverted_double_pendulum": 0.104,
 }
 
 
@@ -81,6 +85,7 @@ def calibrated_thresholds(td3_roughness: float) -> tuple[float, float]:
 _QUICK: dict[str, dict[str, Any]] = {
     "pendulum": dict(total_steps=25_000, warmup_steps=10_000, eval_every=500),
     "inverted_pendulum_swingup": dict(total_steps=100_000, warmup_steps=5_000, eval_every=5_000),
+    "inverted_double_pendulum": dict(total_steps=100_000, warmup_steps=5_000, eval_every=5_000),
 }
 _QUICK_DEFAULT = dict(total_steps=30_000, warmup_steps=5_000, eval_every=5_000)
 

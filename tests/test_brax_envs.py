@@ -124,3 +124,21 @@ def test_every_backend_steps_finite(name: str, backend: str) -> None:
     _, obs, reward, _, _, _ = jax.jit(jax.vmap(lambda k, a: _rollout(env, k, a)))(keys, actions)
     assert obs.shape == (4, 20, env.observation_size)
     assert np.all(np.isfinite(obs)) and np.all(np.isfinite(reward))
+
+
+def test_mujoco_reference_matches_mjx_and_tells_backends_apart() -> None:
+    """`env_throughput --agreement`: MuJoCo's own mj_step on the task's model is the
+    reference. mjx (MuJoCo's JAX port) follows it on the inverted pendulum, spring does not,
+    and the reference has moved (a no-op reference would make every distance 0)."""
+    from benchmarks import env_throughput
+
+    q0 = np.asarray(envs.make("inverted_pendulum", backend="mjx").unwrapped.sys.init_q)
+    reference = env_throughput.mujoco_final_positions("inverted_pendulum", seconds=0.2)
+    assert np.linalg.norm(reference - q0) > 0.05
+    np.testing.assert_allclose(
+        env_throughput.final_positions("inverted_pendulum", "mjx", seconds=0.2),
+        reference,
+        atol=1e-4,
+    )
+    distance = env_throughput.agreement_with_mujoco("inverted_pendulum", ["mjx", "spring"], 0.2)
+    assert distance["mjx"] < 1e-3 < 0.1 < distance["spring"]
