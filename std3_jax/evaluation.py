@@ -21,7 +21,7 @@ class EpisodeMetrics(NamedTuple):
     smoothness: jax.Array  # s̃ (sec. 5.3)
     fft_smoothness: jax.Array  # CAPS Sm
     length: jax.Array  # N_e
-    actions: jax.Array  # [T, A] in env units (masked steps hold the last action)
+    actions: jax.Array  # [T, A] executed, env units (masked steps hold the last action)
 
 
 def make_episode_runner(
@@ -35,6 +35,11 @@ def make_episode_runner(
     `policy` maps a raw observation to an action in the env's units. The episode is a
     fixed-length scan; steps after the first `done` are masked with `jnp.where` (a
     terminated physics state that keeps being stepped may produce NaN, and NaN·0 = NaN).
+
+    The metrics and the recorded trace use the action the env executed: an env that changes
+    the requested action (the highway's safety check clips it to a safe box) reports it as
+    `state.info["executed_action"]`; for every other env it is the policy's action. Which
+    one is decided when tracing, so envs without the key compile the same program.
     """
 
     def run(key: jax.Array) -> EpisodeMetrics:
@@ -42,8 +47,9 @@ def make_episode_runner(
 
         def step(carry, _):
             env_state, alive, last_action = carry
-            action = policy(env_state.obs)
-            next_state = env.step(env_state, action)
+            requested = policy(env_state.obs)
+            next_state = env.step(env_state, requested)
+            action = next_state.info.get("executed_action", requested)
             reward = jnp.where(alive, next_state.reward, 0.0)
             action = jnp.where(alive, action, last_action)
             still_alive = alive & (next_state.done == 0)

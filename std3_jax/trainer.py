@@ -229,7 +229,12 @@ def reward_penalty(setup: TrainSetup, state: TrainState, action: jax.Array) -> j
 
 def env_step(setup: TrainSetup, state: TrainState, action: jax.Array) -> TrainState:
     """Step the training env with an agent-unit action, store the transition, update the
-    normalisation statistics."""
+    normalisation statistics.
+
+    The buffer keeps the agent's own action, not the one an env with a safety check
+    executes (`info["executed_action"]`, the highway's clip to its safe box): the critic
+    learns Q(s, a) of what the policy asked for, and the clip is part of the dynamics.
+    Evaluation measures roughness on the executed action (`evaluation`)."""
     hp = state.hparams
     env_state = setup.train_env.step(state.env_state, env_units(setup, action))
     done = env_state.done
