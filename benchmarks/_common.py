@@ -18,7 +18,7 @@ import jax
 from std3_jax import presets, runtime
 from std3_jax.config import TrainConfig, parse_overrides
 from std3_jax.rundir import write_atomic
-from std3_jax.variants import parse_variants, with_default_smoothing
+from std3_jax.variants import parse_variants, with_default_switches
 
 
 def setup_process(host_devices: int | None = None, *, compilation_cache: bool = True) -> None:
@@ -57,7 +57,7 @@ def build_config(
     values: dict[str, Any] = dict(changes or {})
     values.update(parse_overrides(assignments))
     if variants is not None:  # as the CLI: only td3 compiles plain TD3
-        values = with_default_smoothing(values, parse_variants(variants))
+        values = with_default_switches(values, parse_variants(variants))
     if total_steps is not None:
         values["total_steps"] = total_steps
     config = presets.preset(env, preset)

@@ -55,7 +55,8 @@ if __package__:
 else:  # `python benchmarks/paper_table2.py`: this folder is sys.path[0]
     import _common
 
-ALL_VARIANTS: tuple[str, ...] = tuple(VARIANTS)
+# Table 2's seven: every variant but the reward-penalty baseline (the highway's Fig. 6).
+ALL_VARIANTS: tuple[str, ...] = tuple(n for n, v in VARIANTS.items() if not v.reward_penalty)
 ADAPTIVE = ("std3_s_adapt", "std3_c_adapt")
 RAW_FILES = ("metrics.csv", "config.json", "summary.json")
 

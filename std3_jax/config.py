@@ -307,7 +307,8 @@ def _check_switches(config: TrainConfig) -> None:
     if config.reward_penalty_weight != 0 and not config.use_reward_penalty:
         raise ConfigError(
             f"reward_penalty_weight={config.reward_penalty_weight} needs "
-            "use_reward_penalty=true (the reward penalty is compiled only then)"
+            "use_reward_penalty=true (the reward penalty of td3_reward_penalty is compiled "
+            "only then; the CLI turns it on when that variant is trained)"
         )
 
 

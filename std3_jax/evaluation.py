@@ -15,7 +15,9 @@ from std3_jax import roughness
 class EpisodeMetrics(NamedTuple):
     """Per-episode results of one deterministic evaluation episode."""
 
-    episode_return: jax.Array  # Σ r up to (and including) the first termination
+    # Σ r up to (and including) the first termination; Σ of `metrics["performance"]` for an
+    # env that reports one (the highway: the reward without r_S, sec. 5.3's metric)
+    episode_return: jax.Array
     reward_per_step: jax.Array  # R̃ term of eq. (7): return / N_e
     roughness: jax.Array  # ρ̄ of the episode's actions, eq. (3)
     smoothness: jax.Array  # s̃ (sec. 5.3)
@@ -39,7 +41,9 @@ def make_episode_runner(
     The metrics and the recorded trace use the action the env executed: an env that changes
     the requested action (the highway's safety check clips it to a safe box) reports it as
     `state.info["executed_action"]`; for every other env it is the policy's action. Which
-    one is decided when tracing, so envs without the key compile the same program.
+    one is decided when tracing, so envs without the key compile the same program. In the
+    same way the return sums `metrics["performance"]` where the env reports it: the
+    performance the paper measures on the highway excludes the smoothness penalty r_S.
     """
 
     def run(key: jax.Array) -> EpisodeMetrics:
@@ -50,7 +54,8 @@ def make_episode_runner(
             requested = policy(env_state.obs)
             next_state = env.step(env_state, requested)
             action = next_state.info.get("executed_action", requested)
-            reward = jnp.where(alive, next_state.reward, 0.0)
+            performance = next_state.metrics.get("performance", next_state.reward)
+            reward = jnp.where(alive, performance, 0.0)
             action = jnp.where(alive, action, last_action)
             still_alive = alive & (next_state.done == 0)
             return (next_state, still_alive, action), (reward, action, alive)

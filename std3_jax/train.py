@@ -119,7 +119,7 @@ def resolve(args: argparse.Namespace):
     from std3_jax.config import parse_overrides
     from std3_jax.errors import ConfigError
     from std3_jax.experiment import MAX_RUNS
-    from std3_jax.variants import parse_variants, with_default_smoothing
+    from std3_jax.variants import parse_variants, with_default_switches
 
     env = args.env if args.env is not None else DEFAULT_ENV
     config = presets.preset(env, args.preset or DEFAULT_PRESET)
@@ -134,7 +134,7 @@ def resolve(args: argparse.Namespace):
         changes["backend"] = args.backend
     changes.update(parse_overrides(args.set))  # applied together, then validated once
     variants = parse_variants(args.variant if args.variant is not None else DEFAULT_VARIANTS)
-    config = config.replace(**with_default_smoothing(changes, variants))
+    config = config.replace(**with_default_switches(changes, variants))
     seeds = _int_flag("--seeds", args.seeds) or DEFAULT_SEEDS
     if seeds > MAX_RUNS:
         raise ConfigError(f"--seeds must be at most {MAX_RUNS}, got {seeds}")

@@ -227,6 +227,23 @@ def reward_penalty(setup: TrainSetup, state: TrainState, action: jax.Array) -> j
     return jnp.where(first, 0.0, r_s)
 
 
+def penalized_reward(
+    setup: TrainSetup, state: TrainState, env_state: EnvState, action: jax.Array
+) -> jax.Array:
+    """The reward of the reward-penalty baseline, w_S = `reward_penalty_weight` (0 for every
+    variant but `td3_reward_penalty`).
+
+    An env that defines its reward as a normalised weighted sum with a smoothness term (the
+    highway, App. A.4) puts w_S r_S inside that sum (`reward_with_smoothness_weight`).
+    Elsewhere the trainer adds w_S r_S to the env reward, r_S from `reward_penalty`.
+    """
+    weight = state.hparams.reward_penalty_weight
+    in_env = getattr(setup.train_env.unwrapped, "reward_with_smoothness_weight", None)
+    if in_env is not None:
+        return in_env(env_state, weight)
+    return env_state.reward + weight * reward_penalty(setup, state, action)
+
+
 def env_step(setup: TrainSetup, state: TrainState, action: jax.Array) -> TrainState:
     """Step the training env with an agent-unit action, store the transition, update the
     normalisation statistics.
@@ -241,7 +258,7 @@ def env_step(setup: TrainSetup, state: TrainState, action: jax.Array) -> TrainSt
     truncated = env_state.info["truncation"]
     reward = env_state.reward
     if setup.config.use_reward_penalty:
-        reward = reward + hp.reward_penalty_weight * reward_penalty(setup, state, action)
+        reward = penalized_reward(setup, state, env_state, action)
     final_obs = env_state.info["final_obs"]
     transition = buffer.Transition(
         obs=state.env_state.obs,

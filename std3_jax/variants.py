@@ -1,4 +1,5 @@
-"""The seven named TD3/STD3 variants and the traced `HyperParams` of a run.
+"""The named TD3/STD3 variants (Table 2's seven and the reward-penalty baseline of sec. 5.3)
+and the traced `HyperParams` of a run.
 
 A variant is a `.replace` of the config's traced fields (which regulariser, which schedule),
 so any set of variants, and any sweep of the traced fields, trains in one compiled, vmapped
@@ -26,21 +27,31 @@ SCHEDULE_FIXED, SCHEDULE_LINEAR, SCHEDULE_ADAPTIVE = range(len(SCHEDULES))
 
 @dataclasses.dataclass(frozen=True)
 class Variant:
-    """A named method: a `.replace` of the config's `regularizer` and `schedule`."""
+    """A named method: a `.replace` of the config's `regularizer` and `schedule`, and
+    whether it trains on the smoothness-penalised reward (w_S = `reward_penalty_weight`)."""
 
     name: str
     regularizer: str
     schedule: str
+    reward_penalty: bool = False
 
     def changes(self) -> dict[str, Any]:
-        """The config fields this variant sets. TD3 logs λ_s = 0 (it has no R_smooth)."""
+        """The config fields this variant sets. TD3 logs λ_s = 0 (it has no R_smooth), and
+        every variant but the reward-penalty baseline trains with w_S = 0."""
         changes: dict[str, Any] = {"regularizer": self.regularizer, "schedule": self.schedule}
         if self.regularizer == "none":
             changes["fix_weight"] = 0.0
+        if not self.reward_penalty:
+            changes["reward_penalty_weight"] = 0.0
         return changes
 
     def apply(self, config: TrainConfig) -> TrainConfig:
         """`config` with this variant's fields set (and validated)."""
+        if self.reward_penalty and not config.reward_penalty_weight > 0:
+            raise ConfigError(
+                f"{self.name} needs reward_penalty_weight > 0 (its w_S), got "
+                f"{config.reward_penalty_weight}; e.g. --set reward_penalty_weight=0.5"
+            )
         return config.replace(**self.changes())
 
 
@@ -54,6 +65,7 @@ VARIANTS: dict[str, Variant] = {
         Variant("std3_c_fix", "contrastive", "fixed"),
         Variant("std3_c_lin", "contrastive", "linear"),
         Variant("std3_c_adapt", "contrastive", "adaptive"),
+        Variant("td3_reward_penalty", "none", "fixed", reward_penalty=True),
     )
 }
 
@@ -144,12 +156,15 @@ def uses_smoothing(variants: Sequence[Variant]) -> bool:
     return any(v.regularizer != "none" for v in variants)
 
 
-def with_default_smoothing(changes: dict[str, Any], variants: Sequence[Variant]) -> dict[str, Any]:
-    """`changes` with `use_smoothing` defaulted from the variants: a set of only `td3`
-    compiles plain TD3 (no μ(s_{t+1}) pass), unless `use_smoothing` is given."""
-    if "use_smoothing" in changes:
-        return changes
-    return {**changes, "use_smoothing": uses_smoothing(variants)}
+def with_default_switches(changes: dict[str, Any], variants: Sequence[Variant]) -> dict[str, Any]:
+    """`changes` with the static switches defaulted from the variants, unless given:
+    `use_smoothing` (a set of only `td3` compiles plain TD3, no μ(s_{t+1}) pass) and
+    `use_reward_penalty` (compiled only with `td3_reward_penalty`)."""
+    defaults = {
+        "use_smoothing": uses_smoothing(variants),
+        "use_reward_penalty": any(v.reward_penalty for v in variants),
+    }
+    return {**defaults, **changes}
 
 
 def as_numpy(hp: HyperParams) -> dict[str, np.ndarray]:

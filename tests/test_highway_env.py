@@ -252,3 +252,26 @@ def test_driving_5000_steps_of_a_constant_action(driving):
     lanes_used = {int(k) for k in np.round(last.frenet.d[:, 1:][active] / 4.0)}
     assert len(lanes_used) >= 2
     assert col.sum() == 0
+
+
+def test_reward_with_a_traced_smoothness_weight_equals_the_env_built_with_it():
+    """`reward_with_smoothness_weight(state, w)` (the td3_reward_penalty reward) is the
+    reward of the env built with w_S = w, step by step, and keeps −1 for a crash."""
+    plain, weighted = make_overtaking(), make_overtaking(w_S=0.4)
+    actions = jnp.array([[0.2, -1.0], [-0.8, 0.0], [1.0, -1.0], [0.0, 0.5]])
+
+    def run(env, key):
+        def body(state, action):
+            state = env.step(state, action)
+            return state, (state.reward, plain.reward_with_smoothness_weight(state, 0.4))
+
+        return jax.lax.scan(body, env.reset(key), actions)[1]
+
+    key = jax.random.PRNGKey(3)
+    own_plain, traced = jax.jit(lambda k: run(plain, k))(key)
+    own_weighted, _ = jax.jit(lambda k: run(weighted, k))(key)
+    np.testing.assert_allclose(traced, own_weighted, rtol=1e-6, atol=1e-7)
+    assert np.any(np.abs(np.asarray(own_weighted) - np.asarray(own_plain)) > 1e-3)
+    crashed = make_overtaking().reset(key)
+    crashed = crashed.replace(metrics={**crashed.metrics, "collision": jnp.float32(1.0)})
+    assert float(plain.reward_with_smoothness_weight(crashed, 0.4)) == -1.0

@@ -51,7 +51,7 @@ def _rho_norm_pendulum(a_prev, a):
 def test_env_step_stores_the_penalised_reward():
     w = 0.5
     on = BASE.replace(use_reward_penalty=True, reward_penalty_weight=w)
-    setup_on, state = _init(on, make_hyperparams(on, "td3"))
+    setup_on, state = _init(on, make_hyperparams(on, "td3_reward_penalty"))
     setup_off = _init(BASE, make_hyperparams(BASE, "td3"))[0]
     step_on = jax.jit(lambda s, a: trainer.env_step(setup_on, s, a))
     step_off = jax.jit(lambda s, a: trainer.env_step(setup_off, s, a))
@@ -83,7 +83,7 @@ def test_warmup_rewards_are_penalised_except_at_episode_starts():
     the HyperParams does nothing (the term is not compiled)."""
     w = 2.0
     on = BASE.replace(use_reward_penalty=True, reward_penalty_weight=w)
-    hp = make_hyperparams(on, "td3")
+    hp = make_hyperparams(on, "td3_reward_penalty")
     _, state_on = _init(on, hp)
     _, state_off = _init(BASE, hp)
     n = 5
@@ -100,7 +100,7 @@ def test_warmup_rewards_are_penalised_except_at_episode_starts():
 
 def test_reward_penalty_function():
     on = BASE.replace(use_reward_penalty=True, reward_penalty_weight=1.0)
-    setup, state = _init(on, make_hyperparams(on, "td3"))
+    setup, state = _init(on, make_hyperparams(on, "td3_reward_penalty"))
     penalty = jax.jit(lambda s, a: trainer.reward_penalty(setup, s, a))
     for prev, a in [(-1.0, 1.0), (0.5, 0.25), (0.3, 0.3)]:
         s = state.replace(prev_action=jnp.array([prev]))
@@ -252,3 +252,54 @@ def test_a_std3_variant_without_use_smoothing_is_refused():
             make_hyperparams(config, name)
     # Zero weights are not an error with the switches off.
     TrainConfig(spatial_weight=0.0, reward_penalty_weight=0.0)
+
+
+def test_only_the_reward_penalty_baseline_trains_with_w_S():
+    on = BASE.replace(use_reward_penalty=True, reward_penalty_weight=0.3)
+    for name in ("td3", "std3_s_lin", "std3_c_fix"):
+        assert float(make_hyperparams(on, name).reward_penalty_weight) == 0.0
+    np.testing.assert_allclose(
+        make_hyperparams(on, "td3_reward_penalty").reward_penalty_weight, 0.3
+    )
+    with pytest.raises(ConfigError, match="td3_reward_penalty needs reward_penalty_weight > 0"):
+        make_hyperparams(BASE, "td3_reward_penalty")
+
+
+def test_the_switches_default_from_the_variants():
+    from std3_jax.variants import parse_variants, with_default_switches
+
+    plain = with_default_switches({}, parse_variants("td3"))
+    assert plain == {"use_smoothing": False, "use_reward_penalty": False}
+    both = with_default_switches({}, parse_variants("td3,td3_reward_penalty,std3_s_lin"))
+    assert both == {"use_smoothing": True, "use_reward_penalty": True}
+    given = with_default_switches({"use_smoothing": True}, parse_variants("td3"))
+    assert given["use_smoothing"] is True
+
+
+def test_highway_penalty_is_the_env_reward_with_w_S_inside_its_weighted_sum():
+    """App. A.4 on the highway: td3_reward_penalty with w_S on the plain env stores exactly
+    the reward of the env built with that w_S (r_S in the normalised sum, not added on
+    top), the same warm-up actions in both; TD3 on the w_S env trains without r_S."""
+    import envs
+
+    w = 0.7
+    envs.register(
+        "highway_overtaking_w_s",
+        envs.EnvSpec("envs.highway.scenarios:make_overtaking", 600, (("w_S", w),)),
+    )
+    tiny = BASE.replace(
+        env="highway_overtaking", episode_length=None, warmup_steps=6, total_steps=10
+    )
+    on = tiny.replace(use_reward_penalty=True, reward_penalty_weight=w)
+    _, penalised = _init(on, make_hyperparams(on, "td3_reward_penalty"))
+    env_w_s = tiny.replace(env="highway_overtaking_w_s")
+    _, reference = _init(env_w_s, make_hyperparams(env_w_s, "td3"))
+    n = 6
+    np.testing.assert_array_equal(
+        penalised.buffer.data.action[:n], reference.buffer.data.action[:n]
+    )
+    r_on = np.asarray(penalised.buffer.data.reward[:n])
+    np.testing.assert_allclose(r_on, reference.buffer.data.reward[:n], rtol=1e-6, atol=1e-7)
+    _, td3 = _init(on, make_hyperparams(on, "td3"))  # same program, w_S = 0
+    r_off = np.asarray(td3.buffer.data.reward[:n])
+    assert np.any(np.abs(r_on - r_off) > 1e-3)  # w_S changes the reward (both ways: Σw grows)

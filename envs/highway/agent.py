@@ -240,11 +240,14 @@ def reward_terms(
     return {"r_F": r_f, "r_V": r_v, "r_C": r_c, "r_R": r_r, "r_S": r_s}
 
 
-def combine_rewards(terms: dict[str, jax.Array], cfg: RewardConfig) -> tuple[jax.Array, jax.Array]:
-    """(r, performance): r = Σ w_i r_i / Σ w_i, and the same without r_S (sec. 5.3)."""
-    weights = {"r_F": cfg.w_F, "r_V": cfg.w_V, "r_C": cfg.w_C, "r_R": cfg.w_R, "r_S": cfg.w_S}
-    total = sum(weights.values())
-    r = sum(weights[k] * terms[k] for k in weights) / total
-    perf_total = total - cfg.w_S
-    perf = sum(weights[k] * terms[k] for k in weights if k != "r_S") / perf_total
-    return r, perf
+def combine_rewards(
+    terms: dict[str, jax.Array], cfg: RewardConfig, w_S: jax.Array | float | None = None
+) -> tuple[jax.Array, jax.Array]:
+    """(r, performance): r = Σ w_i r_i / Σ w_i (App. A.4), and the same without r_S
+    (sec. 5.3). `w_S` (may be traced) replaces `cfg.w_S`: the reward-penalty baseline."""
+    w_S = cfg.w_S if w_S is None else w_S
+    weights = {"r_F": cfg.w_F, "r_V": cfg.w_V, "r_C": cfg.w_C, "r_R": cfg.w_R}
+    perf_total = sum(weights.values())
+    perf_sum = sum(weights[k] * terms[k] for k in weights)
+    r = (perf_sum + w_S * terms["r_S"]) / (perf_total + w_S)
+    return r, perf_sum / perf_total

@@ -290,6 +290,18 @@ class HighwayEnv(Env):
             info=info,
         )
 
+    def reward_with_smoothness_weight(self, state: State, w_S: jax.Array) -> jax.Array:
+        """The reward of the step that produced `state`, with r_S weighted by `w_S` (may be
+        traced) inside App. A.4's normalised sum instead of the config's w_S: the reward of
+        the `td3_reward_penalty` baseline. r_S is the env's own term, on executed actions
+        and clipped to [−1, 0]; a collision or leaving the road stays `crash_reward`."""
+        terms = {k: state.metrics[k] for k in ("r_F", "r_V", "r_C", "r_R", "r_S")}
+        r, _ = agent_lib.combine_rewards(terms, self.config.reward, w_S)
+        crashed = (state.metrics["collision"] + state.metrics["offroad"]) > 0
+        return jnp.where(crashed, jnp.float32(self.config.reward.crash_reward), r).astype(
+            jnp.float32
+        )
+
     # ----- internals ----------------------------------------------------------------------
 
     def _make_state(
