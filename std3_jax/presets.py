@@ -38,6 +38,18 @@ _PAPER: dict[str, dict[str, Any]] = {
         rho_max=0.005,
     ),
 }
+# The highway (sec. 5.1 and 5.3): 300 training episodes of 600 / 5000 steps, with one
+# evaluation episode after every training episode. Table 4's 10 000 warm-up steps, rounded
+# up to whole episodes on overtaking (17 × 600) so that the training steps are whole episodes.
+# gamma and the buffer are not given for the highway; Table 3's common values are used.
+_PAPER.update(
+    highway_overtaking=dict(
+        total_steps=300 * 600, warmup_steps=17 * 600, eval_every=600, eval_episodes=1, f_p1=2 / 3
+    ),
+    highway_driving=dict(
+        total_steps=300 * 5000, warmup_steps=2 * 5000, eval_every=5000, eval_episodes=1, f_p1=1 / 3
+    ),
+)
 _COMMON_PAPER = dict(
     warmup_steps=10_000,
     eval_every=5_000,

@@ -71,3 +71,16 @@ def test_calibration_rejects_a_non_positive_roughness() -> None:
 def test_unknown_preset_lists_the_valid_ones() -> None:
     with pytest.raises(ValueError, match="valid presets are: paper, quick"):
         presets.preset("pendulum", "fast")
+
+
+@pytest.mark.parametrize(
+    "env, episode, f_p1",
+    [("highway_overtaking", 600, 2 / 3), ("highway_driving", 5000, 1 / 3)],
+)
+def test_highway_paper_preset_is_sections_5_1_and_5_3(env, episode, f_p1) -> None:
+    """300 training episodes, one evaluation episode after each, smoothing from f_p1."""
+    config = presets.preset(env, "paper")
+    assert envs.make(env).episode_length == episode
+    assert config.total_steps == 300 * episode and config.eval_every == episode
+    assert config.warmup_steps % episode == 0 and config.warmup_steps >= 10_000
+    assert config.eval_episodes == 1 and config.f_p1 == f_p1
