@@ -19,6 +19,7 @@ import jax
 import numpy as np
 
 from std3_jax import plots, runtime, summary
+from std3_jax import sweep as sweep_lib
 from std3_jax.config import TrainConfig
 from std3_jax.errors import ConfigError, ResourceError, RunDirError
 from std3_jax.interrupts import StopFlag, wait
@@ -54,6 +55,8 @@ __all__ = [
 ]
 
 MAX_RUNS = 65_536
+# A sweep as `sweep.as_sweep` takes it: {key: values}, ["key=v1,v2", ...] or a Sweep.
+SweepLike = sweep_lib.Sweep | dict[str, Sequence[float]] | Sequence[str] | None
 
 
 # ----- the run spec and its inputs ----------------------------------------------------------
@@ -63,15 +66,25 @@ def make_spec(
     seeds: int,
     setup: TrainSetup | None = None,
     first_seed: int = 0,
+    sweep: SweepLike = None,
 ) -> RunSpec:
-    """Check the variants and seed count against `config` and record the env's facts."""
+    """Check the variants, sweep and seed count against `config` and record the env's
+    facts."""
     if isinstance(seeds, bool) or not isinstance(seeds, int) or not 1 <= seeds <= MAX_RUNS:
         raise ConfigError(f"seeds must be an integer in [1, {MAX_RUNS}], got {seeds!r}")
     parsed: tuple[Variant, ...] = parse_variants(variants)
-    if len(parsed) * seeds > MAX_RUNS:
-        raise ConfigError(f"{len(parsed)} variants × {seeds} seeds is more than {MAX_RUNS} runs")
+    grid = sweep_lib.as_sweep(sweep)
+    grid_points = sweep_lib.points(grid)
+    if len(parsed) * len(grid_points) * seeds > MAX_RUNS:
+        raise ConfigError(
+            f"{len(parsed)} variants × {len(grid_points)} sweep points × {seeds} seeds is more "
+            f"than {MAX_RUNS} runs"
+        )
     for variant in parsed:
-        variant.apply(config)  # a variant the static switches cannot train is an error now
+        for point in grid_points:
+            # a value out of range, or a variant the static switches cannot train, is an
+            # error now, before anything compiles
+            variant.apply(config.replace(**point))
     setup = setup or make_setup(config)
     info = setup.info
     env = {
@@ -82,7 +95,7 @@ def make_spec(
         "action_high": np.asarray(info.action_high).tolist(),
         "episode_length": info.episode_length,
     }
-    return RunSpec(config, parsed, tuple(range(first_seed, first_seed + seeds)), env)
+    return RunSpec(config, parsed, tuple(range(first_seed, first_seed + seeds)), env, grid)
 
 
 def memory_estimate_bytes(config: TrainConfig, setup: TrainSetup, num_runs: int) -> int:
@@ -120,14 +133,17 @@ def check_memory(
 def initial_inputs(spec: RunSpec) -> tuple[np.ndarray, Any]:
     """Unpadded PRNG keys and stacked hyperparameters of the runs, as host arrays.
 
-    Seed s uses `PRNGKey(s)` in every variant, so variants start from the same networks
-    and warm-up data.
+    Seed s uses `PRNGKey(s)` in every variant and sweep point, so they all start from the
+    same networks and warm-up data, and a swept run equals the same settings run alone.
     """
     keys = np.stack([np.asarray(jax.random.PRNGKey(seed)) for _, seed in spec.runs])
-    per_variant = {v.name: make_hyperparams(spec.config, v) for v in spec.variants}
+    per_group = {
+        name: make_hyperparams(spec.config.replace(**point), variant)
+        for name, variant, point in spec.groups
+    }
     hparams = jax.tree.map(
         lambda *xs: np.stack([np.asarray(x) for x in xs]),
-        *[per_variant[name] for name, _ in spec.runs],
+        *[per_group[name] for name, _ in spec.runs],
     )
     return keys, hparams
 
@@ -160,13 +176,15 @@ def prepare(
     out_dir: str,
     *,
     overwrite: bool = False,
+    sweep: SweepLike = None,
 ) -> Prepared:
     """Every check of a new run, in order; raises a `Std3Error` and writes nothing."""
     run_dir = RunDir(out_dir)
     run_dir.check_new(overwrite)
+    sweep_lib.as_sweep(sweep)  # a bad sweep is refused before any device starts
     devices = runtime.start_devices()
     setup = make_setup(config)
-    spec = make_spec(config, variants, seeds, setup)
+    spec = make_spec(config, variants, seeds, setup, sweep=sweep)
     prepared = Prepared(run_dir, spec, setup, devices, resume=False, overwrite=overwrite)
     check_memory(config, setup, prepared.num_padded, devices)
     return prepared
@@ -186,7 +204,9 @@ def prepare_resume(out_dir: str, total_steps: int | None = None) -> Prepared:
         spec = dataclasses.replace(spec, config=spec.config.replace(total_steps=total_steps))
     devices = runtime.start_devices()
     setup = make_setup(spec.config)
-    recorded = make_spec(spec.config, spec.variant_names, len(spec.seeds), setup, spec.seeds[0])
+    recorded = make_spec(
+        spec.config, spec.variant_names, len(spec.seeds), setup, spec.seeds[0], spec.sweep
+    )
     if recorded.seeds != spec.seeds or recorded.env != spec.env:
         raise RunDirError(
             f"{run_dir.file('config.json')} does not match this version's env "
@@ -214,8 +234,10 @@ def run(
     hooks: Sequence[Hook] = (),
     prepared: Prepared | None = None,
     log: Callable[[str], None] | None = None,
+    sweep: SweepLike = None,
 ) -> dict[str, Any]:
-    """Train all runs of `variants` × `seeds` in one compiled program; write `out_dir`.
+    """Train all runs of `variants` × sweep points × `seeds` in one compiled program; write
+    `out_dir`.
 
     Args:
       config: the run configuration (ignored with `resume`: the directory's is used).
@@ -234,6 +256,8 @@ def run(
       hooks: extra `hook(report)` callables, called after the built-in ones every round.
       prepared: the result of `prepare`/`prepare_resume`, when the caller checked first.
       log: called with a line at each stage before training (warm-up, compiling).
+      sweep: traced hyperparameters to vary, e.g. `{"lin_max_weight": [0.2, 0.4]}`: every
+        combination of the values is trained for every variant and seed (`sweep`).
 
     Returns:
       The summary dict (also written to summary.json).
@@ -247,7 +271,7 @@ def run(
         else:
             if config is None:
                 raise ConfigError("run() needs a config unless resume=True")
-            prepared = prepare(config, variants, seeds, out_dir, overwrite=overwrite)
+            prepared = prepare(config, variants, seeds, out_dir, overwrite=overwrite, sweep=sweep)
     default_best, default_last = summary.default_protocol(prepared.spec.config.env)
     summary_best = default_best if summary_best is None else summary_best
     summary_last_fraction = default_last if summary_last_fraction is None else summary_last_fraction
@@ -416,17 +440,20 @@ def finish(
         spec.config.total_steps,
         best=summary_best,
         last_fraction=summary_last_fraction,
+        sweep=spec.sweep,
     )
     result["wall_time_s"] = elapsed
     result["env"] = spec.config.env
     result["machine"] = machine_info()
     run_dir.write_summary(result)
     if make_plots:
-        # The last evaluation's first episode, of the first seed of each variant.
+        # The last evaluation's first episode, of the first seed of each variant (and point).
         traces = {}
         if last_eval is not None:
-            for i, (variant, seed) in enumerate(spec.runs):
+            for i, (name, seed) in enumerate(spec.runs):
                 if seed == spec.seeds[0]:
-                    traces[variant] = np.asarray(last_eval.actions[i])
-        plots.write_plots(run_dir.path, rows, spec.variant_names, traces, spec.config.env)
+                    traces[name] = np.asarray(last_eval.actions[i])
+        swept = sweep_lib.keys(spec.sweep)
+        labelled = [{**r, "variant": sweep_lib.row_label(r, swept)} for r in rows]
+        plots.write_plots(run_dir.path, labelled, spec.labels, traces, spec.config.env)
     return result

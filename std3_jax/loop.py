@@ -19,6 +19,7 @@ from typing import Any
 import jax
 import numpy as np
 
+from std3_jax import sweep
 from std3_jax.errors import NonFiniteLossError
 from std3_jax.interrupts import StopFlag, wait
 from std3_jax.rundir import CheckpointStore, RunDir, RunSpec
@@ -60,8 +61,7 @@ def metrics_rows(spec: RunSpec, step: int, metrics: RoundMetrics) -> list[dict[s
     return [
         {
             "step": step,
-            "variant": variant,
-            "seed": seed,
+            **record,  # variant, seed and the swept values
             "eval_return": float(ev.episode_return[i]),
             "eval_reward_per_step": float(ev.reward_per_step[i]),
             "eval_roughness": float(ev.roughness[i]),
@@ -71,7 +71,7 @@ def metrics_rows(spec: RunSpec, step: int, metrics: RoundMetrics) -> list[dict[s
             "critic_loss": float(tr.critic_loss[i]),
             "actor_loss": float(tr.actor_loss[i]),
         }
-        for i, (variant, seed) in enumerate(spec.runs)
+        for i, record in enumerate(spec.run_records())
     ]
 
 
@@ -121,11 +121,13 @@ def progress_hook(spec: RunSpec, first_chunk: int) -> tuple[Hook, Callable[[], N
         unit="chunk",
     )
 
+    swept = sweep.keys(spec.sweep)
+
     def hook(report: RoundReport) -> None:
-        means = {
-            v: np.mean([r["eval_return"] for r in report.rows if r["variant"] == v])
-            for v in spec.variant_names
-        }
+        returns: dict[str, list[float]] = {name: [] for name in spec.labels}
+        for row in report.rows:
+            returns[sweep.row_label(row, swept)].append(row["eval_return"])
+        means = {name: np.mean(values) for name, values in returns.items()}
         bar.set_postfix({k: f"{x:.0f}" for k, x in means.items()})
         bar.update(1)
 

@@ -27,16 +27,17 @@ def load_policy(
 
     Args:
       run_dir: the `--out` directory of `python -m std3_jax.train`.
-      variant: which variant; may be omitted when the run has only one.
+      variant: which variant, or in a sweep which variant at which point, by its label
+        (`std3_s_lin[lin_max_weight=0.4]`); may be omitted when the run has only one.
       seed: which seed of that variant.
     """
     directory = RunDir(run_dir)
     spec = directory.read_spec()
     runs = spec.runs
     if variant is None:
-        if len(spec.variants) != 1:
-            raise RunDirError(f"run has several variants {spec.variant_names}; pass variant=")
-        variant = spec.variant_names[0]
+        if len(spec.labels) != 1:
+            raise RunDirError(f"run has several variants {spec.labels}; pass variant=")
+        variant = spec.labels[0]
     if (variant, seed) not in runs:
         raise RunDirError(f"no run ({variant!r}, seed {seed}) in {run_dir}; runs are {runs}")
     index = runs.index((variant, seed))

@@ -33,6 +33,7 @@ import orbax.checkpoint as ocp
 
 from std3_jax.config import RENAMED, TrainConfig, from_dict, to_dict
 from std3_jax.errors import ConfigError, RunDirError
+from std3_jax.sweep import Sweep, as_sweep, label, points
 from std3_jax.variants import Variant, parse_variants
 
 # orbax logs every save at INFO/WARNING through absl; the progress bar says enough.
@@ -69,28 +70,45 @@ _STR_COLUMNS = ("variant",)
 
 @dataclasses.dataclass(frozen=True)
 class RunSpec:
-    """What a run directory trains: a base config, its variants × seeds, the env's facts.
+    """What a run directory trains: a base config, its variants × sweep points × seeds, the
+    env's facts.
 
-    Run i of the run axis is `runs[i]`; its config is `run_config(i)`, the base config with
-    its variant applied. All runs share the base config's static fields.
+    Run i of the run axis is `runs[i]` = (label, seed), the label being the variant's name
+    at its sweep point (`sweep.label`); its config is `run_configs()[i]`, the base config at
+    that point with the variant applied. All runs share the base config's static fields.
     """
 
     config: TrainConfig
     variants: tuple[Variant, ...]
     seeds: tuple[int, ...]
     env: dict[str, Any]  # backend, observation_size, action_low/high, episode_length
+    sweep: Sweep = ()
+
+    @property
+    def groups(self) -> list[tuple[str, Variant, dict[str, float]]]:
+        """(label, variant, point) of every variant × sweep point, in run-axis order."""
+        return [(label(v.name, p), v, p) for v in self.variants for p in points(self.sweep)]
 
     @property
     def runs(self) -> list[tuple[str, int]]:
-        return [(v.name, s) for v in self.variants for s in self.seeds]
+        return [(name, s) for name, _, _ in self.groups for s in self.seeds]
 
     @property
     def variant_names(self) -> list[str]:
         return [v.name for v in self.variants]
 
+    @property
+    def labels(self) -> list[str]:
+        """The run groups' names: the variants', with their sweep point when swept."""
+        return [name for name, _, _ in self.groups]
+
+    def run_records(self) -> list[dict[str, Any]]:
+        """Per run: its variant, seed and swept values (the metrics.csv key columns)."""
+        return [{"variant": v.name, "seed": s, **p} for _, v, p in self.groups for s in self.seeds]
+
     def run_configs(self) -> list[TrainConfig]:
         """The config of each run on the run axis, in order."""
-        return [v.apply(self.config) for v in self.variants for _ in self.seeds]
+        return [v.apply(self.config.replace(**p)) for _, v, p in self.groups for _ in self.seeds]
 
     def fingerprint(self) -> str:
         """A hash of everything a checkpoint's state depends on except `total_steps`, which
@@ -98,6 +116,8 @@ class RunSpec:
         values = to_dict(self.config)
         values.pop("total_steps")
         payload = {"config": values, "runs": self.runs, "env": self.env}
+        if self.sweep:  # unswept runs keep the fingerprint they always had
+            payload["sweep"] = self.sweep
         text = json.dumps(payload, sort_keys=True, default=str)
         return hashlib.sha256(text.encode()).hexdigest()[:16]
 
@@ -107,7 +127,8 @@ class RunSpec:
             "config": to_dict(self.config),
             "variants": self.variant_names,
             "seeds": list(self.seeds),
-            "runs": [{"variant": v, "seed": s} for v, s in self.runs],
+            "sweep": [[k, list(values)] for k, values in self.sweep],
+            "runs": self.run_records(),
             "env": self.env,
             "fingerprint": self.fingerprint(),
         }
@@ -135,13 +156,16 @@ def spec_from_json(meta: Any, source: str = CONFIG_FILE) -> RunSpec:
             values = _migrate_v0(values, variants)
         config = from_dict(values)
         seeds = tuple(int(s) for s in meta["seeds"])
+        sweep = as_sweep([(k, tuple(vs)) for k, vs in meta.get("sweep", [])])
     except (ConfigError, TypeError, ValueError) as err:
         raise RunDirError(f"{source}: {err}") from None
     if not seeds or len(set(seeds)) != len(seeds):
         raise RunDirError(f"{source}: 'seeds' must be distinct integers, got {meta['seeds']}")
     if not isinstance(meta["env"], dict):
         raise RunDirError(f"{source}: 'env' must be an object")
-    return RunSpec(config=config, variants=variants, seeds=seeds, env=dict(meta["env"]))
+    return RunSpec(
+        config=config, variants=variants, seeds=seeds, env=dict(meta["env"]), sweep=sweep
+    )
 
 
 def _migrate_v0(values: dict[str, Any], variants: Sequence[Variant]) -> dict[str, Any]:
@@ -271,7 +295,8 @@ class RunDir:
         path = self.file(METRICS_FILE)
         new = not os.path.exists(path)
         with open(path, "a", newline="") as f:
-            writer = csv.DictWriter(f, fieldnames=METRIC_COLUMNS)
+            # METRIC_COLUMNS, with the swept keys after `seed` in a sweep (`loop.metrics_rows`)
+            writer = csv.DictWriter(f, fieldnames=list(rows[0]) if rows else METRIC_COLUMNS)
             if new:
                 writer.writeheader()
             writer.writerows(rows)
@@ -285,8 +310,12 @@ class RunDir:
     def keep_metrics_through(self, step: int) -> None:
         """Drop the rows after env step `step` (those of chunks a resume recomputes)."""
         rows = [r for r in self.read_metrics() if r["step"] <= step]
+        if not rows:  # the next append writes the header, with the run's own columns
+            if os.path.exists(self.file(METRICS_FILE)):
+                os.remove(self.file(METRICS_FILE))
+            return
         buffer = io.StringIO()
-        writer = csv.DictWriter(buffer, fieldnames=METRIC_COLUMNS)
+        writer = csv.DictWriter(buffer, fieldnames=list(rows[0]))
         writer.writeheader()
         writer.writerows(rows)
         write_atomic(self.file(METRICS_FILE), buffer.getvalue())

@@ -7,6 +7,9 @@ from typing import Any
 
 import numpy as np
 
+from std3_jax import sweep as sweep_lib
+from std3_jax.sweep import Sweep
+
 # metrics.csv column → summary name, for every pooled metric.
 POOLED = {
     "eval_reward_per_step": "reward_per_step",  # R̃_π of eq. (7): the ranking metric
@@ -61,6 +64,7 @@ def summarize(
     total_steps: int,
     best: int = 5,
     last_fraction: float = 0.2,
+    sweep: Sweep = (),
 ) -> dict[str, Any]:
     """The paper's summary of a run set (sec. 5, Table 2).
 
@@ -68,8 +72,13 @@ def summarize(
     seeds, mean ± std of R̃_π, return, ρ̃_π, s̃ and the FFT score, and each mean's % change
     relative to TD3's (when TD3 is among the variants). Also the median over seeds of each
     seed's pooled return, and per-seed finals. `rows` are metrics.csv rows.
+
+    With a `sweep`, each variant × sweep point is summarised on its own, under its label
+    (`sweep.label`), with its `variant` and swept values; the % change is relative to TD3
+    at the same point if it was trained there, else to plain `td3`.
     """
     validate_protocol(best, last_fraction)
+    swept = sweep_lib.keys(sweep)
     out: dict[str, Any] = {
         "protocol": {
             "best": best,
@@ -79,53 +88,79 @@ def summarize(
         },
         "variants": {},
     }
+    if swept:
+        out["sweep"] = {k: list(values) for k, values in sweep}
+    references = {}
     for variant in variants:
-        pooled: dict[str, list[float]] = {name: [] for name in POOLED.values()}
-        per_seed = {}
-        for seed in seeds:
-            mine = [r for r in rows if r["variant"] == variant and int(r["seed"]) == seed]
-            if not mine:
-                continue
-            steps = np.array([float(r["step"]) for r in mine])
-            values = {
-                name: np.array([float(r[column]) for r in mine]) for column, name in POOLED.items()
-            }
-            idx = best_evaluations(
-                steps, values["reward_per_step"], total_steps, best, last_fraction
-            )
-            for name, series in values.items():
-                pooled[name].extend(series[idx])
-            per_seed[str(seed)] = {
-                "best_return_mean": float(np.mean(values["return"][idx])),
-                "best_reward_per_step_mean": float(np.mean(values["reward_per_step"][idx])),
-                "best_roughness_mean": float(np.mean(values["roughness"][idx])),
-                "final_return": float(values["return"][-1]),
-                "final_roughness": float(values["roughness"][-1]),
-                "final_step": int(steps[-1]),
-            }
-        if not per_seed:
+        for point in sweep_lib.points(sweep):
+            name = sweep_lib.label(variant, point)
+            references[name] = sweep_lib.label("td3", point)
+            stats = _pooled(rows, variant, point, seeds, total_steps, best, last_fraction)
+            if stats is not None:
+                out["variants"][name] = {"variant": variant, **point, **stats} if swept else stats
+    for name, stats in out["variants"].items():
+        reference = out["variants"].get(references[name], out["variants"].get("td3"))
+        if reference is None:
             continue
-        stats: dict[str, Any] = {}
-        for name, points in pooled.items():
-            stats[f"{name}_mean"] = float(np.mean(points))
-            stats[f"{name}_std"] = float(np.std(points))
-        seed_returns = [v["best_return_mean"] for v in per_seed.values()]
-        stats["median_seed_return"] = float(np.median(seed_returns))
-        stats["num_points"] = len(pooled["return"])
-        stats["per_seed"] = per_seed
-        out["variants"][variant] = stats
-    reference = out["variants"].get("td3")
-    if reference is not None:
-        for stats in out["variants"].values():
-            for metric in POOLED.values():
-                base = reference[f"{metric}_mean"]
-                stats[f"{metric}_change_pct"] = (
-                    100.0 * (stats[f"{metric}_mean"] - base) / abs(base) if base else float("nan")
-                )
-                stats[f"{metric}_std_pct"] = (
-                    100.0 * stats[f"{metric}_std"] / abs(base) if base else float("nan")
-                )
+        for metric in POOLED.values():
+            base = reference[f"{metric}_mean"]
+            stats[f"{metric}_change_pct"] = (
+                100.0 * (stats[f"{metric}_mean"] - base) / abs(base) if base else float("nan")
+            )
+            stats[f"{metric}_std_pct"] = (
+                100.0 * stats[f"{metric}_std"] / abs(base) if base else float("nan")
+            )
     return out
+
+
+def _pooled(
+    rows: Sequence[dict[str, Any]],
+    variant: str,
+    point: dict[str, float],
+    seeds: Sequence[int],
+    total_steps: int,
+    best: int,
+    last_fraction: float,
+) -> dict[str, Any] | None:
+    """The pooled statistics of one variant at one sweep point (None: no rows)."""
+    pooled: dict[str, list[float]] = {name: [] for name in POOLED.values()}
+    per_seed = {}
+    for seed in seeds:
+        mine = [
+            r
+            for r in rows
+            if r["variant"] == variant
+            and int(r["seed"]) == seed
+            and all(float(r[k]) == v for k, v in point.items())
+        ]
+        if not mine:
+            continue
+        steps = np.array([float(r["step"]) for r in mine])
+        values = {
+            name: np.array([float(r[column]) for r in mine]) for column, name in POOLED.items()
+        }
+        idx = best_evaluations(steps, values["reward_per_step"], total_steps, best, last_fraction)
+        for name, series in values.items():
+            pooled[name].extend(series[idx])
+        per_seed[str(seed)] = {
+            "best_return_mean": float(np.mean(values["return"][idx])),
+            "best_reward_per_step_mean": float(np.mean(values["reward_per_step"][idx])),
+            "best_roughness_mean": float(np.mean(values["roughness"][idx])),
+            "final_return": float(values["return"][-1]),
+            "final_roughness": float(values["roughness"][-1]),
+            "final_step": int(steps[-1]),
+        }
+    if not per_seed:
+        return None
+    stats: dict[str, Any] = {}
+    for name, pooled_values in pooled.items():
+        stats[f"{name}_mean"] = float(np.mean(pooled_values))
+        stats[f"{name}_std"] = float(np.std(pooled_values))
+    seed_returns = [v["best_return_mean"] for v in per_seed.values()]
+    stats["median_seed_return"] = float(np.median(seed_returns))
+    stats["num_points"] = len(pooled["return"])
+    stats["per_seed"] = per_seed
+    return stats
 
 
 def format_table(summary: dict[str, Any], env: str) -> str:
@@ -134,14 +169,17 @@ def format_table(summary: dict[str, Any], env: str) -> str:
         f"{env}: best {summary['protocol']['best']} evaluations in the last "
         f"{summary['protocol']['last_fraction']:.0%} of training (ranked by reward per step), "
         "pooled over seeds",
-        f"{'variant':<14} {'return':>20} {'Δ vs TD3':>10} {'roughness':>22} {'Δ vs TD3':>10}",
     ]
+    width = max([14, *(len(name) for name in summary["variants"])])
+    lines.append(
+        f"{'variant':<{width}} {'return':>20} {'Δ vs TD3':>10} {'roughness':>22} {'Δ vs TD3':>10}"
+    )
     for name, s in summary["variants"].items():
         d_ret = s.get("return_change_pct")
         d_rough = s.get("roughness_change_pct")
         fmt = lambda d: "" if d is None else f"{d:+.1f}%"  # noqa: E731
         lines.append(
-            f"{name:<14} {s['return_mean']:>11.1f} ± {s['return_std']:<6.1f} {fmt(d_ret):>10} "
+            f"{name:<{width}} {s['return_mean']:>11.1f} ± {s['return_std']:<6.1f} {fmt(d_ret):>10} "
             f"{s['roughness_mean']:>12.5f} ± {s['roughness_std']:<7.5f} {fmt(d_rough):>10}"
         )
     return "\n".join(lines)

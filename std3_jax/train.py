@@ -71,6 +71,14 @@ def build_parser() -> argparse.ArgumentParser:
         help="override any TrainConfig field (repeatable)",
     )
     parser.add_argument(
+        "--sweep",
+        action="append",
+        default=[],
+        metavar="KEY=V1,V2",
+        help="train every variant × seed at each value of a traced hyperparameter, in the "
+        "same program (repeatable: every combination); e.g. --sweep lin_max_weight=0.2,0.4",
+    )
+    parser.add_argument(
         "--summary-best",
         default=None,
         metavar="B",
@@ -158,6 +166,7 @@ def _check_resume_flags(args: argparse.Namespace) -> None:
             ("--preset", args.preset),
             ("--out", args.out),
             ("--set", args.set or None),
+            ("--sweep", args.sweep or None),
             ("--overwrite", args.overwrite or None),
         )
         if value is not None
@@ -185,6 +194,7 @@ def main(argv: list[str] | None = None) -> int:
 def _main(args: argparse.Namespace) -> int:
     from std3_jax import experiment, runtime, summary
     from std3_jax.errors import EXIT_INTERRUPTED, ConfigError, RunDirError, Std3Error
+    from std3_jax.sweep import parse_sweep
 
     def log(message: str) -> None:
         print(message, file=sys.stderr, flush=True)
@@ -207,14 +217,19 @@ def _main(args: argparse.Namespace) -> int:
             prepared = experiment.prepare_resume(args.resume, total_steps)
         else:
             config, variants, seeds, out = resolve(args)
-            prepared = experiment.prepare(config, variants, seeds, out, overwrite=args.overwrite)
+            sweep = parse_sweep(args.sweep)
+            prepared = experiment.prepare(
+                config, variants, seeds, out, overwrite=args.overwrite, sweep=sweep
+            )
         spec = prepared.spec
         config = spec.config
         on = config.env if config.backend is None else f"{config.env} ({config.backend})"
         verb = "resuming" if prepared.resume else "training"
+        points = len(spec.labels) // len(spec.variants)
+        swept = f" × {points} sweep points" if spec.sweep else ""
         print(
-            f"{verb} {','.join(spec.variant_names)} × {len(spec.seeds)} seeds on {on} for "
-            f"{config.total_steps} steps → {prepared.run_dir.path}",
+            f"{verb} {','.join(spec.variant_names)}{swept} × {len(spec.seeds)} seeds on {on} "
+            f"for {config.total_steps} steps → {prepared.run_dir.path}",
             flush=True,
         )
         t0 = time.time()

@@ -71,7 +71,7 @@ def test_the_seven_variants_share_one_compile_of_the_training_chunk():
         traces["chunk"] += 1
         return train.train_chunk(state)
 
-    names = list(VARIANTS)
+    names = [name for name, v in VARIANTS.items() if not v.reward_penalty]  # Table 2's
     assert len(names) == 7
     chunk_fn = jax.jit(jax.vmap(counted_chunk))
     keys = jax.random.split(jax.random.PRNGKey(0), 7)

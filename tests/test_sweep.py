@@ -1,0 +1,166 @@
+"""Sweeps as vmap axes: parsing and refusals, one compile for a grid, a swept run equal to
+the same settings alone, the metrics columns, the summary per point, the CLI and resume."""
+
+import json
+import os
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from std3_jax import experiment, summary
+from std3_jax import sweep as sweep_lib
+from std3_jax.config import TrainConfig
+from std3_jax.errors import ConfigError
+from std3_jax.policy import load_policy
+
+TINY = TrainConfig(
+    env="pendulum",
+    total_steps=700,
+    warmup_steps=500,
+    eval_every=100,
+    eval_episodes=2,
+    batch_size=32,
+    buffer_size=1000,
+    actor_hidden=(32, 32),
+    critic_hidden=(32, 32),
+)
+GRID = {"lin_max_weight": [0.1, 0.8], "f_p1": [0.3, 0.6]}
+
+
+def test_parse_and_points() -> None:
+    sweep = sweep_lib.parse_sweep(["lin_max_weight=0.1,0.8", "f_p1=0.3, 0.6"])
+    assert sweep == (("lin_max_weight", (0.1, 0.8)), ("f_p1", (0.3, 0.6)))
+    assert sweep_lib.as_sweep(GRID) == sweep
+    assert sweep_lib.points(sweep) == [
+        {"lin_max_weight": 0.1, "f_p1": 0.3},
+        {"lin_max_weight": 0.1, "f_p1": 0.6},
+        {"lin_max_weight": 0.8, "f_p1": 0.3},
+        {"lin_max_weight": 0.8, "f_p1": 0.6},
+    ]
+    assert sweep_lib.points(()) == [{}]
+    assert (
+        sweep_lib.label("std3_s_lin", {"lin_max_weight": 0.4}) == "std3_s_lin[lin_max_weight=0.4]"
+    )
+    assert sweep_lib.label("td3", {}) == "td3"
+
+
+@pytest.mark.parametrize(
+    "specs, message",
+    [
+        (["batch_size=32,64"], "'batch_size' is static"),
+        (["actor_hidden=64"], "'actor_hidden' is static"),
+        (["lambda=0.1"], "'lambda' is unknown; sweepable keys are: gamma, tau"),
+        (["schedule=0,1"], "chosen by --variant"),
+        (["gamma=0.9,0.9"], "listed twice"),
+        (["gamma=0.9,high"], "values must be numbers"),
+        (["gamma"], "expects KEY=V1,V2"),
+        (["gamma=0.9", "gamma=0.8"], "given twice"),
+    ],
+)
+def test_bad_sweeps_are_refused_with_the_reason(specs, message) -> None:
+    with pytest.raises(ConfigError, match=message.replace("[", r"\[")):
+        sweep_lib.parse_sweep(specs)
+
+
+def test_an_out_of_range_value_is_refused_before_compiling(tmp_path) -> None:
+    with pytest.raises(ConfigError, match="gamma"):
+        experiment.prepare(TINY, "td3", 1, str(tmp_path / "x"), sweep={"gamma": [0.9, 1.5]})
+    assert not os.path.exists(tmp_path / "x")
+
+
+def test_a_grid_compiles_once_and_each_point_equals_its_settings_alone(tmp_path, monkeypatch):
+    traces = []
+    original = experiment.train_round
+
+    def counted(setup, state):
+        traces.append(1)
+        return original(setup, state)
+
+    monkeypatch.setattr(experiment, "train_round", counted)
+    swept_dir = str(tmp_path / "swept")
+    result = experiment.run(
+        TINY, "std3_s_lin", 2, swept_dir, progress=False, make_plots=False, sweep=GRID
+    )
+    assert len(traces) == 1  # 2 × 2 points × 2 seeds = 8 runs, one compiled chunk program
+    rows = experiment.read_metrics(os.path.join(swept_dir, "metrics.csv"))
+    assert len(rows) == 8 * 2
+    with open(os.path.join(swept_dir, "metrics.csv")) as f:
+        assert f.readline().startswith("step,variant,seed,lin_max_weight,f_p1,eval_return")
+    labels = [sweep_lib.label("std3_s_lin", p) for p in sweep_lib.points(sweep_lib.as_sweep(GRID))]
+    assert list(result["variants"]) == labels
+    stats = result["variants"][labels[2]]
+    assert (stats["variant"], stats["lin_max_weight"], stats["f_p1"]) == ("std3_s_lin", 0.8, 0.3)
+    # λ_M differs between points: the λ_s in force at the end differs too.
+    final = {
+        sweep_lib.row_label(r, ("lin_max_weight", "f_p1")): r for r in rows if r["step"] == 700
+    }
+    assert final[labels[0]]["smoothing_weight"] != final[labels[2]]["smoothing_weight"]
+
+    point = {"lin_max_weight": 0.8, "f_p1": 0.3}
+    alone_dir = str(tmp_path / "alone")
+    experiment.run(
+        TINY.replace(**point), "std3_s_lin", 2, alone_dir, progress=False, make_plots=False
+    )
+    alone = experiment.read_metrics(os.path.join(alone_dir, "metrics.csv"))
+    mine = [r for r in rows if r["lin_max_weight"] == 0.8 and r["f_p1"] == 0.3]
+    assert len(mine) == len(alone) == 4
+    for a, b in zip(alone, mine):
+        for key in experiment.METRIC_COLUMNS:
+            assert a[key] == b[key], key  # bit for bit
+    obs = jnp.array([0.3, -0.9, 1.7])
+    for seed in (0, 1):
+        np.testing.assert_array_equal(
+            load_policy(alone_dir, "std3_s_lin", seed)(obs),
+            load_policy(swept_dir, labels[2], seed)(obs),
+        )
+    with pytest.raises(ValueError, match="several variants"):
+        load_policy(swept_dir)
+
+
+def test_summary_compares_each_point_with_td3_at_that_point() -> None:
+    rows = []
+    for variant, base in (("td3", -100.0), ("td3_reward_penalty", -120.0)):
+        for w, shift in ((0.5, 0.0), (1.0, -30.0)):
+            for step in (100, 200):
+                rows.append(
+                    {
+                        "step": step,
+                        "variant": variant,
+                        "seed": 0,
+                        "reward_penalty_weight": w,
+                        "eval_return": base + shift,
+                        "eval_reward_per_step": (base + shift) / 200,
+                        "eval_roughness": 0.1,
+                        "eval_smoothness": -0.1,
+                        "eval_fft_smoothness": 1.0,
+                    }
+                )
+    sweep = (("reward_penalty_weight", (0.5, 1.0)),)
+    result = summary.summarize(rows, ["td3", "td3_reward_penalty"], [0], 200, 1, 1.0, sweep)
+    penalty = result["variants"]["td3_reward_penalty[reward_penalty_weight=1]"]
+    assert penalty["return_mean"] == -150.0
+    assert penalty["return_change_pct"] == pytest.approx(100 * (-150 + 130) / 130)
+    assert result["sweep"] == {"reward_penalty_weight": [0.5, 1.0]}
+    table = summary.format_table(result, "highway_driving")
+    assert "td3_reward_penalty[reward_penalty_weight=0.5]" in table
+
+
+def test_cli_sweep_and_resume(tmp_path) -> None:
+    from std3_jax import train
+
+    out = str(tmp_path / "cli")
+    argv = ["--variant", "td3", "--seeds", "1", "--total-steps", "700", "--eval-every", "100",
+            "--set", "warmup_steps=500", "--set", "batch_size=32", "--set", "buffer_size=1000",
+            "--set", "actor_hidden=32,32", "--set", "critic_hidden=32,32",
+            "--sweep", "tau=0.005,0.01", "--out", out, "--no-progress"]  # fmt: skip
+    assert train.main(argv) == 0
+    with open(os.path.join(out, "config.json")) as f:
+        meta = json.load(f)
+    assert meta["sweep"] == [["tau", [0.005, 0.01]]]
+    assert [r["tau"] for r in meta["runs"]] == [0.005, 0.01]
+    assert train.main(["--resume", out, "--total-steps", "800", "--no-progress"]) == 0
+    rows = experiment.read_metrics(os.path.join(out, "metrics.csv"))
+    assert sorted({(r["tau"], r["step"]) for r in rows})[-1] == (0.01, 800)
+    assert train.main(["--resume", out, "--sweep", "tau=0.1"]) == 2
+    assert train.main(["--sweep", "batch_size=1,2", "--out", str(tmp_path / "bad")]) == 2
