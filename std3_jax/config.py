@@ -57,8 +57,6 @@ class TrainConfig:
     actor_hidden: tuple[int, ...] = (400, 300)
     critic_hidden: tuple[int, ...] = (400, 300)
     policy_delay: int = 2
-    actor_lr: float = 1e-3
-    critic_lr: float = 1e-3
     noise_type: str = "gaussian"
     normalize_obs: bool = True
     normalize_reward: bool = True
@@ -68,6 +66,8 @@ class TrainConfig:
     use_spatial: bool = False  # the CAPS spatial term λ_sp E[ρ(μ(s), μ(s + ε))]
     use_reward_penalty: bool = False  # the reward-penalty baseline w_S r_S (sec. 5.3)
     # --- TD3 hyperparameters (traced)
+    actor_lr: float = traced(1e-3)  # Adam's η, per run through optax.inject_hyperparams
+    critic_lr: float = traced(1e-3)
     gamma: float = traced(0.98)
     tau: float = traced(0.005)
     exploration_noise: float = traced(0.1)

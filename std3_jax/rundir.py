@@ -41,6 +41,9 @@ logging.getLogger("absl").setLevel(logging.ERROR)
 log = logging.getLogger(__name__)
 
 SCHEMA_VERSION = 1
+# The TrainState's pytree layout, in the checkpoint fingerprint: 2 = the learning rates in
+# the optimiser states (optax.inject_hyperparams). Bump it when the state's leaves change.
+STATE_LAYOUT = 2
 CONFIG_FILE = "config.json"
 METRICS_FILE = "metrics.csv"
 SUMMARY_FILE = "summary.json"
@@ -116,6 +119,7 @@ class RunSpec:
         values = to_dict(self.config)
         values.pop("total_steps")
         payload = {"config": values, "runs": self.runs, "env": self.env}
+        payload["state_layout"] = STATE_LAYOUT  # a state of another layout cannot be restored
         if self.sweep:  # unswept runs keep the fingerprint they always had
             payload["sweep"] = self.sweep
         text = json.dumps(payload, sort_keys=True, default=str)
@@ -376,27 +380,34 @@ class CheckpointStore:
         """
         abstract = _without_empty(jax.tree.map(lambda x: np.empty(x.shape, x.dtype), like))
         for step in reversed(self.steps()):
-            try:
-                restored = self.manager.restore(
-                    step,
-                    args=ocp.args.Composite(
-                        state=ocp.args.StandardRestore(abstract), meta=ocp.args.JsonRestore()
-                    ),
-                )
-                state, meta = restored.state, restored.meta
-                _check_shapes(state, abstract)
+            try:  # the fingerprint first: another config's state need not even be readable
+                meta = self.manager.restore(
+                    step, args=ocp.args.Composite(meta=ocp.args.JsonRestore())
+                ).meta
             except Exception as err:  # noqa: BLE001 - any unreadable checkpoint is set aside
-                moved = self._set_aside(step)
-                log.warning("checkpoint %s is unreadable (%s); moved to %s", step, err, moved)
-                print(f"warning: checkpoint {step} is unreadable; moved it to {moved}")
+                self._warn_unreadable(step, err)
                 continue
             if meta.get("fingerprint") != fingerprint:
                 raise RunDirError(
-                    f"checkpoint {step} in {self.directory} belongs to another config "
-                    f"(fingerprint {meta.get('fingerprint')} != {fingerprint}); not resuming"
+                    f"checkpoint {step} in {self.directory} belongs to another config or "
+                    f"version of std3_jax (fingerprint {meta.get('fingerprint')} != "
+                    f"{fingerprint}); not resuming"
                 )
+            try:
+                state = self.manager.restore(
+                    step, args=ocp.args.Composite(state=ocp.args.StandardRestore(abstract))
+                ).state
+                _check_shapes(state, abstract)
+            except Exception as err:  # noqa: BLE001
+                self._warn_unreadable(step, err)
+                continue
             return step, _with_empty(state, like)
         return None
+
+    def _warn_unreadable(self, step: int, err: Exception) -> None:
+        moved = self._set_aside(step)
+        log.warning("checkpoint %s is unreadable (%s); moved to %s", step, err, moved)
+        print(f"warning: checkpoint {step} is unreadable; moved it to {moved}")
 
     def _set_aside(self, step: int) -> str:
         os.makedirs(self.corrupt_directory, exist_ok=True)

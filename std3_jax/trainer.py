@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Callable
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import chex
 import jax
@@ -160,8 +160,10 @@ def make_setup(config: TrainConfig) -> TrainSetup:
         info=info,
         actor=actor,
         critic=critic,
-        actor_optimizer=optax.adam(config.actor_lr),
-        critic_optimizer=optax.adam(config.critic_lr),
+        # The learning rate lives in the optimiser state, set per run from the HyperParams
+        # at `init`, so it can differ between the runs of one program (a sweep).
+        actor_optimizer=optax.inject_hyperparams(optax.adam)(learning_rate=config.actor_lr),
+        critic_optimizer=optax.inject_hyperparams(optax.adam)(learning_rate=config.critic_lr),
         losses=make_losses(
             actor,
             critic,
@@ -279,6 +281,11 @@ def env_step(setup: TrainSetup, state: TrainState, action: jax.Array) -> TrainSt
     )
 
 
+def _with_learning_rate(opt_state: Any, learning_rate: jax.Array) -> Any:
+    """An `optax.inject_hyperparams` state with its learning rate set to a traced value."""
+    return opt_state._replace(hyperparams={**opt_state.hyperparams, "learning_rate": learning_rate})
+
+
 def init(setup: TrainSetup, key: jax.Array, hparams: HyperParams) -> TrainState:
     """Networks, optimisers, an empty buffer and a reset env, then the warm-up."""
     info = setup.info
@@ -292,8 +299,12 @@ def init(setup: TrainSetup, key: jax.Array, hparams: HyperParams) -> TrainState:
         critic_params=critic_params,
         target_actor_params=actor_params,
         target_critic_params=critic_params,
-        actor_opt_state=setup.actor_optimizer.init(actor_params),
-        critic_opt_state=setup.critic_optimizer.init(critic_params),
+        actor_opt_state=_with_learning_rate(
+            setup.actor_optimizer.init(actor_params), hparams.actor_lr
+        ),
+        critic_opt_state=_with_learning_rate(
+            setup.critic_optimizer.init(critic_params), hparams.critic_lr
+        ),
         buffer=buffer.init(setup.config.buffer_size, info.observation_size, info.action_size),
         normalizer=normalization.init(info.observation_size),
         env_state=setup.train_env.reset(env_key),

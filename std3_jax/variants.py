@@ -98,6 +98,8 @@ class HyperParams:
     (`make_hyperparams` checks this); string fields are their integer codes.
     """
 
+    actor_lr: jax.Array
+    critic_lr: jax.Array
     gamma: jax.Array
     tau: jax.Array
     exploration_noise: jax.Array

@@ -4,6 +4,7 @@ the same settings alone, the metrics columns, the summary per point, the CLI and
 import json
 import os
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -50,7 +51,7 @@ def test_parse_and_points() -> None:
     [
         (["batch_size=32,64"], "'batch_size' is static"),
         (["actor_hidden=64"], "'actor_hidden' is static"),
-        (["lambda=0.1"], "'lambda' is unknown; sweepable keys are: gamma, tau"),
+        (["lambda=0.1"], "'lambda' is unknown; sweepable keys are: actor_lr, critic_lr, gamma"),
         (["schedule=0,1"], "chosen by --variant"),
         (["gamma=0.9,0.9"], "listed twice"),
         (["gamma=0.9,high"], "values must be numbers"),
@@ -164,3 +165,23 @@ def test_cli_sweep_and_resume(tmp_path) -> None:
     assert sorted({(r["tau"], r["step"]) for r in rows})[-1] == (0.01, 800)
     assert train.main(["--resume", out, "--sweep", "tau=0.1"]) == 2
     assert train.main(["--sweep", "batch_size=1,2", "--out", str(tmp_path / "bad")]) == 2
+
+
+def test_learning_rates_are_swept_through_the_optimiser_state(tmp_path) -> None:
+    """actor_lr / critic_lr are traced (optax.inject_hyperparams): a grid over them is one
+    program, each run's Adam state holds its own η, and η changes what is learned."""
+    from std3_jax import trainer
+    from std3_jax.variants import make_hyperparams
+
+    setup = trainer.make_setup(TINY)
+    fast = make_hyperparams(TINY.replace(actor_lr=3e-3, critic_lr=2e-3), "td3")
+    state = trainer.init(setup, jax.random.PRNGKey(0), fast)
+    assert float(state.actor_opt_state.hyperparams["learning_rate"]) == pytest.approx(3e-3)
+    assert float(state.critic_opt_state.hyperparams["learning_rate"]) == pytest.approx(2e-3)
+    out = str(tmp_path / "lr")
+    experiment.run(
+        TINY, "td3", 1, out, progress=False, make_plots=False, sweep={"critic_lr": [1e-3, 1e-2]}
+    )
+    rows = experiment.read_metrics(os.path.join(out, "metrics.csv"))
+    by_lr = {r["critic_lr"]: r["critic_loss"] for r in rows if r["step"] == 700}
+    assert set(by_lr) == {1e-3, 1e-2} and by_lr[1e-3] != by_lr[1e-2]
