@@ -33,32 +33,28 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import datetime
 import json
 import os
-import shutil
-import subprocess
 import sys
 import time
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 from std3_jax import experiment, plots, summary
 from std3_jax.config import TrainConfig
 from std3_jax.errors import ConfigError, Std3Error
-from std3_jax.machine import machine_info
 from std3_jax.rundir import RunDir, write_atomic
 from std3_jax.variants import VARIANTS
 
 if __package__:
-    from benchmarks import _common
+    from benchmarks import _common, _pieces
 else:  # `python benchmarks/paper_table2.py`: this folder is sys.path[0]
     import _common
+    import _pieces
 
 # Table 2's seven: every variant but the reward-penalty baseline (the highway's Fig. 6).
 ALL_VARIANTS: tuple[str, ...] = tuple(n for n, v in VARIANTS.items() if not v.reward_penalty)
 ADAPTIVE = ("std3_s_adapt", "std3_c_adapt")
-RAW_FILES = ("metrics.csv", "config.json", "summary.json")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -394,106 +390,6 @@ def group_config(plan: EnvPlan, args: argparse.Namespace, variants: Sequence[str
     )
 
 
-def _state(run_dir: RunDir, total_steps: int) -> str:
-    """'new', 'partial' or 'finished' for the run directory of one group."""
-    if not os.path.exists(run_dir.file("config.json")):
-        return "new" if not run_dir.contents() else "partial"
-    rows = run_dir.read_metrics()
-    done = rows and max(r["step"] for r in rows) >= total_steps
-    return "finished" if done and os.path.exists(run_dir.file("summary.json")) else "partial"
-
-
-def progress_hook(work: str, total_steps: int, every_s: float = 60.0) -> Callable[[Any], None]:
-    """A hook that prints, at most every `every_s`, the step and each variant's mean eval
-    return, so that a background job's log shows where it is."""
-    start, last = time.time(), 0.0
-
-    def hook(report: Any) -> None:
-        nonlocal last
-        now = time.time()
-        if now - last < every_s and report.step < total_steps:
-            return
-        last = now
-        by_variant: dict[str, list[float]] = {}
-        for row in report.rows:
-            by_variant.setdefault(row["variant"], []).append(row["eval_return"])
-        returns = ", ".join(f"{v} {sum(r) / len(r):.1f}" for v, r in by_variant.items())
-        elapsed = (now - start) / 60
-        print(
-            f"{work}: step {report.step}/{total_steps} ({elapsed:.1f} min): {returns}", flush=True
-        )
-
-    return hook
-
-
-def train_group(
-    config: TrainConfig, variants: Sequence[str], seeds: int, work: str, args: argparse.Namespace
-) -> float:
-    """Train (or resume) one group in `work`; returns this call's wall time in seconds."""
-    run_dir = RunDir(work)
-    state = _state(run_dir, config.total_steps)
-    if state == "finished" and not args.overwrite:
-        print(f"{work}: already trained", flush=True)
-        return 0.0
-    if state == "partial" and not (args.resume or args.overwrite):
-        raise ConfigError(f"{work} holds an unfinished run; pass --resume or --overwrite")
-    start = time.time()
-    experiment.run(
-        config,
-        list(variants),
-        seeds,
-        work,
-        resume=state == "partial" and args.resume,
-        overwrite=args.overwrite,
-        progress=False,
-        make_plots=False,
-        log=lambda line: print(f"{work}: {line}", flush=True),
-        hooks=[progress_hook(work, config.total_steps)],
-    )
-    return time.time() - start
-
-
-def _previous_wall_s(work: str) -> float:
-    """Wall time of the earlier, interrupted sessions of the group in `work`."""
-    path = os.path.join(work, "paper_table2_timing.json")
-    if not os.path.exists(path):
-        return 0.0
-    with open(path) as f:
-        return float(json.load(f)["wall_s"])
-
-
-def collect(work: str, dest: str, wall_s: float, command: str) -> None:
-    """Copy a finished group's raw files to `dest` with its timing (added to the previous
-    sessions' wall time when the group was resumed)."""
-    os.makedirs(dest, exist_ok=True)
-    timing_path = os.path.join(dest, "timing.json")
-    previous = _previous_wall_s(work)
-    for name in RAW_FILES:
-        shutil.copyfile(os.path.join(work, name), os.path.join(dest, name))
-    timing = {
-        "wall_s": round(previous + wall_s, 1),
-        "finished": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
-        "command": command,
-        "machine": machine_info(),
-    }
-    write_atomic(timing_path, json.dumps(timing, indent=2) + "\n")
-
-
-def _record_partial(work: str, wall_s: float) -> None:
-    """Keep an interrupted group's wall time in its run directory for the resume."""
-    path = os.path.join(work, "paper_table2_timing.json")
-    previous = _previous_wall_s(work)
-    if os.path.isdir(work):
-        write_atomic(path, json.dumps({"wall_s": previous + wall_s}) + "\n")
-
-
-def git_commit(paths: Sequence[str], message: str) -> None:
-    subprocess.run(["git", "add", "--", *paths], check=True)
-    staged = subprocess.run(["git", "diff", "--cached", "--quiet"], check=False)
-    if staged.returncode != 0:
-        subprocess.run(["git", "commit", "-q", "-m", message, "--", *paths], check=True)
-
-
 def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(
         description=__doc__.splitlines()[0], formatter_class=argparse.RawDescriptionHelpFormatter
@@ -547,18 +443,20 @@ def main(argv: Sequence[str] | None = None) -> None:
         print(f"== {plan.env} / {name}: {','.join(variants)} × {seeds} seeds", flush=True)
         start = time.time()
         try:
-            wall_s = train_group(config, variants, seeds, work, args)
+            wall_s = _pieces.train_piece(
+                config, variants, seeds, work, resume=args.resume, overwrite=args.overwrite
+            )
         except experiment.Interrupted as stopped:
-            _record_partial(work, time.time() - start)
+            _pieces.record_partial(work, time.time() - start)
             sys.exit(f"{stopped}\ncontinue with --resume")
         except Std3Error as err:
             sys.exit(f"error: {err}")
         if wall_s or not os.path.exists(os.path.join(dest, "timing.json")):
-            collect(work, dest, wall_s, command)
+            _pieces.collect(work, dest, wall_s, command)
         tables = write_table(args.results, args.scale)
         print(f"{plan.env} / {name}: {wall_s / 60:.1f} min; wrote {dest} and {tables[0]}")
         if args.commit:
-            git_commit(
+            _pieces.git_commit(
                 [dest, *tables],
                 f"results: Table 2 at --scale {args.scale}, {plan.env} / {name} "
                 f"({','.join(variants)} × {seeds} seeds, {config.total_steps} steps, "
