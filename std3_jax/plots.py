@@ -161,3 +161,43 @@ def write_adaptive_weights(
     return _save_beside_roughness(
         plt, fig, axes, f"{title}: adaptive schedule, one line per seed", path
     )
+
+
+def write_violins(
+    path: str,
+    panels: Sequence[tuple[str, dict[str, dict[str, np.ndarray]]]],
+    metrics: Sequence[tuple[str, str]],
+    suptitle: str,
+) -> str:
+    """Violin plots of pooled evaluations (the paper's Fig. 6): one row per panel, one
+    column per metric; each violin is one run group, with its mean as a white dot.
+
+    Args:
+      panels: (title, {group label: {metric key: values}}) per row.
+      metrics: (metric key, axis label) per column.
+    """
+    plt = _pyplot()
+    fig, axes = plt.subplots(
+        len(panels), len(metrics), figsize=(5.5 * len(metrics), 3.2 * len(panels)), squeeze=False
+    )
+    for row, (title, groups) in enumerate(panels):
+        labels = list(groups)
+        for col, (key, axis_label) in enumerate(metrics):
+            ax = axes[row][col]
+            data = [np.asarray(groups[g][key], dtype=float) for g in labels]
+            parts = ax.violinplot(data, showextrema=True, showmedians=False)
+            for body in parts["bodies"]:
+                body.set_alpha(0.4)
+            positions = np.arange(1, len(data) + 1)
+            ax.scatter(
+                positions, [np.mean(d) for d in data], color="white", edgecolor="k", zorder=3
+            )
+            ax.set_xticks(positions)
+            ax.set_xticklabels(labels, rotation=30, ha="right", fontsize=7)
+            ax.set_ylabel(axis_label)
+            ax.set_title(title, fontsize=9)
+    fig.suptitle(suptitle, fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

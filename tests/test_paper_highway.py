@@ -1,0 +1,76 @@
+"""benchmarks/paper_highway.py end to end at a tiny budget: every piece trains (swept where
+the figure sweeps), Fig. 2's policies are driven from the run directory, the figures and
+highway.json are written, and Fig. 6's numbers recompute from the committed metrics.csv."""
+
+import json
+import os
+
+import numpy as np
+import pytest
+
+from benchmarks import paper_highway as hw
+from std3_jax import summary
+from std3_jax import sweep as sweep_lib
+from std3_jax.rundir import RunDir
+
+TINY = [
+    "--seeds", "1", "--total-steps", "150", "--episodes", "2",
+    "--set", "episode_length=50", "--set", "warmup_steps=50", "--set", "eval_every=50",
+    "--set", "batch_size=16", "--set", "buffer_size=200",
+    "--set", "actor_hidden=8,8", "--set", "critic_hidden=8,8",
+]  # fmt: skip
+
+
+def test_tiny_highway_run_writes_both_figures_from_raw_data(tmp_path):
+    work, results = str(tmp_path / "work"), str(tmp_path / "results")
+    hw.main(["--scale", "paper", *TINY, "--work", work, "--results", results])
+    base = os.path.join(results, "paper", "highway")
+    assert sorted(os.listdir(base)) == sorted(p.name for p in hw.PIECES)
+    for name in ("fig2.png", "fig6.png"):
+        assert os.path.getsize(os.path.join(results, name)) > 10_000
+    with open(os.path.join(results, "highway.json")) as f:
+        numbers = json.load(f)
+
+    fig2 = numbers["fig2"]
+    assert set(fig2["variants"]) == {"td3", "std3_s_lin"}
+    for stats in fig2["variants"].values():
+        assert stats["episodes"] == 2 and 0 <= stats["collisions"] <= 2
+        assert -1.0 <= stats["smoothness_mean"] <= 0.0
+    trace = np.asarray(fig2["traces"]["td3"])
+    assert trace.ndim == 2 and trace.shape[1] == 2 and 1 <= len(trace) <= 50
+    assert np.all(np.abs(trace) <= 1.0)
+
+    fig6 = numbers["fig6"]
+    expected = ["td3"]
+    expected += [
+        sweep_lib.label("td3_reward_penalty", {"reward_penalty_weight": w}) for w in hw.W_S
+    ]
+    for variant in ("std3_s_lin", "std3_c_lin"):
+        expected += [sweep_lib.label(variant, {"lin_max_weight": m}) for m in hw.LAMBDA_M]
+    assert sorted(fig6) == sorted(expected)
+    # The violins' numbers are the highway protocol applied to the committed metrics.csv.
+    penalty_dir = os.path.join(base, "driving_penalty")
+    spec = RunDir(penalty_dir).read_spec()
+    assert spec.sweep == (("reward_penalty_weight", hw.W_S),)
+    recomputed = summary.summarize(
+        RunDir(penalty_dir).read_metrics(), ["td3_reward_penalty"], [0], 150, 20, 0.5, spec.sweep
+    )
+    label = sweep_lib.label("td3_reward_penalty", {"reward_penalty_weight": 2.0})
+    assert fig6[label]["performance_mean"] == pytest.approx(
+        recomputed["variants"][label]["reward_per_step_mean"]
+    )
+    assert fig6[label]["smoothness_mean"] == pytest.approx(
+        recomputed["variants"][label]["smoothness_mean"]
+    )
+    # Redrawing from the committed results alone gives the same numbers.
+    os.remove(os.path.join(results, "highway.json"))
+    hw.main(["--scale", "paper", "--figures-only", "--results", results])
+    with open(os.path.join(results, "highway.json")) as f:
+        assert json.load(f)["fig6"] == fig6
+
+
+def test_bad_arguments_are_refused():
+    with pytest.raises(SystemExit):
+        hw.parse_args(["--figures", "fig3"])
+    with pytest.raises(SystemExit):
+        hw.parse_args(["--episodes", "0"])
