@@ -13,13 +13,14 @@ import json
 import os
 import shutil
 import subprocess
+import sys
 import time
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 from std3_jax import experiment
 from std3_jax.config import TrainConfig
-from std3_jax.errors import ConfigError
+from std3_jax.errors import ConfigError, Std3Error
 from std3_jax.machine import machine_info
 from std3_jax.rundir import RunDir, write_atomic
 
@@ -94,6 +95,36 @@ def train_piece(
         sweep=sweep,
     )
     return time.time() - start
+
+
+def run_piece(
+    config: TrainConfig,
+    variants: Sequence[str],
+    seeds: int,
+    work: str,
+    dest: str,
+    command: str,
+    *,
+    resume: bool,
+    overwrite: bool,
+    sweep: Mapping[str, Sequence[float]] | None = None,
+) -> float:
+    """`train_piece`, then `collect` into `dest`; returns this call's wall time. On an
+    interrupt it keeps the wall time for the resume and exits with what to do next; on any
+    other error of ours it exits with the message."""
+    start = time.time()
+    try:
+        wall_s = train_piece(
+            config, variants, seeds, work, resume=resume, overwrite=overwrite, sweep=sweep
+        )
+    except experiment.Interrupted as stopped:
+        record_partial(work, time.time() - start)
+        sys.exit(f"{stopped}\ncontinue with --resume")
+    except Std3Error as err:
+        sys.exit(f"error: {err}")
+    if wall_s or not os.path.exists(os.path.join(dest, "timing.json")):
+        collect(work, dest, wall_s, command)
+    return wall_s
 
 
 def previous_wall_s(work: str) -> float:

@@ -31,7 +31,6 @@ import dataclasses
 import json
 import os
 import sys
-import time
 from collections.abc import Sequence
 from typing import Any
 
@@ -40,10 +39,10 @@ import jax.numpy as jnp
 import numpy as np
 
 import envs
-from std3_jax import experiment, plots, roughness, summary
+from std3_jax import plots, roughness, summary
 from std3_jax import sweep as sweep_lib
 from std3_jax.config import TrainConfig
-from std3_jax.errors import ConfigError, Std3Error
+from std3_jax.errors import ConfigError
 from std3_jax.policy import load_policy
 from std3_jax.rundir import RunDir, write_atomic
 
@@ -332,24 +331,17 @@ def main(argv: Sequence[str] | None = None) -> None:
         jobs.append((piece, config, work, dest))
     for piece, config, work, dest in jobs:
         print(f"== {piece.name}: {','.join(piece.variants)} × {seeds} seeds", flush=True)
-        start = time.time()
-        try:
-            wall_s = _pieces.train_piece(
-                config,
-                piece.variants,
-                seeds,
-                work,
-                resume=args.resume,
-                overwrite=args.overwrite,
-                sweep=dict(piece.sweep) or None,
-            )
-        except experiment.Interrupted as stopped:
-            _pieces.record_partial(work, time.time() - start)
-            sys.exit(f"{stopped}\ncontinue with --resume")
-        except Std3Error as err:
-            sys.exit(f"error: {err}")
-        if wall_s or not os.path.exists(os.path.join(dest, "timing.json")):
-            _pieces.collect(work, dest, wall_s, command)
+        wall_s = _pieces.run_piece(
+            config,
+            piece.variants,
+            seeds,
+            work,
+            dest,
+            command,
+            resume=args.resume,
+            overwrite=args.overwrite,
+            sweep=dict(piece.sweep) or None,
+        )
         if piece.figure == "fig2":
             numbers = fig2_numbers(work, args.episodes)
             write_atomic(

@@ -36,13 +36,12 @@ import dataclasses
 import json
 import os
 import sys
-import time
 from collections.abc import Mapping, Sequence
 from typing import Any
 
-from std3_jax import experiment, plots, summary
+from std3_jax import plots, summary
 from std3_jax.config import TrainConfig
-from std3_jax.errors import ConfigError, Std3Error
+from std3_jax.errors import ConfigError
 from std3_jax.rundir import RunDir, write_atomic
 from std3_jax.variants import VARIANTS
 
@@ -441,18 +440,16 @@ def main(argv: Sequence[str] | None = None) -> None:
             jobs.append((plan, name, variants, seeds, config, work, dest))
     for plan, name, variants, seeds, config, work, dest in jobs:
         print(f"== {plan.env} / {name}: {','.join(variants)} × {seeds} seeds", flush=True)
-        start = time.time()
-        try:
-            wall_s = _pieces.train_piece(
-                config, variants, seeds, work, resume=args.resume, overwrite=args.overwrite
-            )
-        except experiment.Interrupted as stopped:
-            _pieces.record_partial(work, time.time() - start)
-            sys.exit(f"{stopped}\ncontinue with --resume")
-        except Std3Error as err:
-            sys.exit(f"error: {err}")
-        if wall_s or not os.path.exists(os.path.join(dest, "timing.json")):
-            _pieces.collect(work, dest, wall_s, command)
+        wall_s = _pieces.run_piece(
+            config,
+            variants,
+            seeds,
+            work,
+            dest,
+            command,
+            resume=args.resume,
+            overwrite=args.overwrite,
+        )
         tables = write_table(args.results, args.scale)
         print(f"{plan.env} / {name}: {wall_s / 60:.1f} min; wrote {dest} and {tables[0]}")
         if args.commit:
