@@ -71,7 +71,7 @@ def metrics_rows(spec: RunSpec, step: int, metrics: RoundMetrics) -> list[dict[s
             "critic_loss": float(tr.critic_loss[i]),
             "actor_loss": float(tr.actor_loss[i]),
         }
-        for i, record in enumerate(spec.run_records())
+        for i, record in enumerate(spec.metric_keys())
     ]
 
 

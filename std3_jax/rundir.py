@@ -33,7 +33,7 @@ import orbax.checkpoint as ocp
 
 from std3_jax.config import RENAMED, TrainConfig, from_dict, to_dict
 from std3_jax.errors import ConfigError, RunDirError
-from std3_jax.sweep import Sweep, as_sweep, label, points
+from std3_jax.sweep import Sweep, as_sweep, keys, label, variant_points
 from std3_jax.variants import Variant, parse_variants
 
 # orbax logs every save at INFO/WARNING through absl; the progress bar says enough.
@@ -90,7 +90,9 @@ class RunSpec:
     @property
     def groups(self) -> list[tuple[str, Variant, dict[str, float]]]:
         """(label, variant, point) of every variant × sweep point, in run-axis order."""
-        return [(label(v.name, p), v, p) for v in self.variants for p in points(self.sweep)]
+        return [
+            (label(v.name, p), v, p) for v in self.variants for p in variant_points(self.sweep, v)
+        ]
 
     @property
     def runs(self) -> list[tuple[str, int]]:
@@ -106,8 +108,21 @@ class RunSpec:
         return [name for name, _, _ in self.groups]
 
     def run_records(self) -> list[dict[str, Any]]:
-        """Per run: its variant, seed and swept values (the metrics.csv key columns)."""
+        """Per run: its variant, seed and the swept values it reads."""
         return [{"variant": v.name, "seed": s, **p} for _, v, p in self.groups for s in self.seeds]
+
+    def metric_keys(self) -> list[dict[str, Any]]:
+        """Per run: the key columns of its metrics.csv rows, every swept key included (NaN
+        where the run's variant ignores it)."""
+        swept = keys(self.sweep)
+        return [
+            {
+                "variant": r["variant"],
+                "seed": r["seed"],
+                **{k: r.get(k, float("nan")) for k in swept},
+            }
+            for r in self.run_records()
+        ]
 
     def run_configs(self) -> list[TrainConfig]:
         """The config of each run on the run axis, in order."""

@@ -9,6 +9,7 @@ import numpy as np
 
 from std3_jax import sweep as sweep_lib
 from std3_jax.sweep import Sweep
+from std3_jax.variants import get_variant
 
 # metrics.csv column → summary name, for every pooled metric.
 POOLED = {
@@ -91,10 +92,13 @@ def summarize(
     if swept:
         out["sweep"] = {k: list(values) for k, values in sweep}
     references = {}
+    td3 = get_variant("td3")
     for variant in variants:
-        for point in sweep_lib.points(sweep):
+        for point in sweep_lib.variant_points(sweep, get_variant(variant)):
             name = sweep_lib.label(variant, point)
-            references[name] = sweep_lib.label("td3", point)
+            references[name] = sweep_lib.label(
+                "td3", {k: v for k, v in point.items() if not td3.ignores(k)}
+            )
             stats = _pooled(rows, variant, point, seeds, total_steps, best, last_fraction)
             if stats is not None:
                 out["variants"][name] = {"variant": variant, **point, **stats} if swept else stats

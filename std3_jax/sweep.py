@@ -2,7 +2,9 @@
 
 A sweep is `((key, (v1, v2, ...)), ...)`. Its points are the Cartesian product of the
 values; every variant × point × seed is one run of the same compiled program, because the
-swept keys are traced fields of `TrainConfig` (`HyperParams` leaves). A static field sets
+swept keys are traced fields of `TrainConfig` (`HyperParams` leaves). A variant is trained
+once per distinct setting it reads: TD3 ignores the smoothing weights, each schedule reads
+only its own, and only `td3_reward_penalty` reads w_S (`variant_points`). A static field sets
 shapes or what is compiled, so it cannot be swept in one program and is refused.
 """
 
@@ -15,6 +17,7 @@ from typing import Any
 
 from std3_jax.config import TrainConfig, traced_field_names
 from std3_jax.errors import ConfigError
+from std3_jax.variants import Variant, get_variant
 
 Sweep = tuple[tuple[str, tuple[float, ...]], ...]
 Point = dict[str, float]
@@ -94,6 +97,18 @@ def points(sweep: Sweep) -> list[Point]:
     return [dict(zip(keys, combo)) for combo in itertools.product(*(v for _, v in sweep))]
 
 
+def variant_points(sweep: Sweep, variant: Variant) -> list[Point]:
+    """The points at which `variant` is trained: each point without the keys the variant
+    ignores (`Variant.ignores`), duplicates dropped, so that a variant is not trained twice
+    on the same settings (TD3 in a λ sweep is trained once)."""
+    out: list[Point] = []
+    for point in points(sweep):
+        mine = {k: v for k, v in point.items() if not variant.ignores(k)}
+        if mine not in out:
+            out.append(mine)
+    return out
+
+
 def keys(sweep: Sweep) -> tuple[str, ...]:
     return tuple(k for k, _ in sweep)
 
@@ -107,5 +122,7 @@ def label(variant: str, point: Mapping[str, float]) -> str:
 
 
 def row_label(row: Mapping[str, Any], swept: Sequence[str]) -> str:
-    """The label of the run a metrics.csv row belongs to."""
-    return label(row["variant"], {k: float(row[k]) for k in swept})
+    """The label of the run a metrics.csv row belongs to (the swept keys its variant
+    ignores are not part of it)."""
+    variant = get_variant(row["variant"])
+    return label(row["variant"], {k: float(row[k]) for k in swept if not variant.ignores(k)})

@@ -25,6 +25,27 @@ REGULARIZER_NONE, REGULARIZER_SUPERVISED, REGULARIZER_CONTRASTIVE = range(len(RE
 SCHEDULE_FIXED, SCHEDULE_LINEAR, SCHEDULE_ADAPTIVE = range(len(SCHEDULES))
 
 
+# The traced fields each part of a variant reads; a variant ignores the others of this list
+# (a sweep over them trains it once, `sweep.variant_points`).
+_SCHEDULE_KEYS = {
+    "fixed": ("fix_weight",),
+    "linear": ("f_p1", "lin_max_weight"),
+    "adaptive": (
+        "adapt_init_weight",
+        "adapt_min_weight",
+        "adapt_max_weight",
+        "rho_min",
+        "rho_max",
+        "s_up",
+        "s_down",
+        "roughness_ema",
+    ),
+}
+_VARIANT_KEYS = frozenset(k for keys in _SCHEDULE_KEYS.values() for k in keys) | {
+    "reward_penalty_weight"
+}
+
+
 @dataclasses.dataclass(frozen=True)
 class Variant:
     """A named method: a `.replace` of the config's `regularizer` and `schedule`, and
@@ -44,6 +65,16 @@ class Variant:
         if not self.reward_penalty:
             changes["reward_penalty_weight"] = 0.0
         return changes
+
+    def ignores(self, key: str) -> bool:
+        """Whether this variant's training does not depend on traced field `key`: TD3 has
+        no schedule, each schedule reads only its own weights, and only the reward-penalty
+        baseline reads w_S."""
+        if key not in _VARIANT_KEYS:
+            return False
+        if key == "reward_penalty_weight":
+            return not self.reward_penalty
+        return self.regularizer == "none" or key not in _SCHEDULE_KEYS[self.schedule]
 
     def apply(self, config: TrainConfig) -> TrainConfig:
         """`config` with this variant's fields set (and validated)."""

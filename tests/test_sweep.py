@@ -119,32 +119,61 @@ def test_a_grid_compiles_once_and_each_point_equals_its_settings_alone(tmp_path,
         load_policy(swept_dir)
 
 
-def test_summary_compares_each_point_with_td3_at_that_point() -> None:
-    rows = []
-    for variant, base in (("td3", -100.0), ("td3_reward_penalty", -120.0)):
-        for w, shift in ((0.5, 0.0), (1.0, -30.0)):
-            for step in (100, 200):
-                rows.append(
-                    {
-                        "step": step,
-                        "variant": variant,
-                        "seed": 0,
-                        "reward_penalty_weight": w,
-                        "eval_return": base + shift,
-                        "eval_reward_per_step": (base + shift) / 200,
-                        "eval_roughness": 0.1,
-                        "eval_smoothness": -0.1,
-                        "eval_fft_smoothness": 1.0,
-                    }
-                )
+def _rows(variant, w, base, steps=(100, 200)):
+    return [
+        {
+            "step": step,
+            "variant": variant,
+            "seed": 0,
+            "reward_penalty_weight": w,
+            "eval_return": base,
+            "eval_reward_per_step": base / 200,
+            "eval_roughness": 0.1,
+            "eval_smoothness": -0.1,
+            "eval_fft_smoothness": 1.0,
+        }
+        for step in steps
+    ]
+
+
+def test_summary_compares_each_point_with_td3() -> None:
+    """TD3 ignores w_S, so a w_S sweep trains it once (NaN in its w_S column); each
+    penalty point is compared with that one TD3."""
+    rows = _rows("td3", float("nan"), -100.0)
+    rows += _rows("td3_reward_penalty", 0.5, -120.0) + _rows("td3_reward_penalty", 1.0, -150.0)
     sweep = (("reward_penalty_weight", (0.5, 1.0)),)
-    result = summary.summarize(rows, ["td3", "td3_reward_penalty"], [0], 200, 1, 1.0, sweep)
+    variants = ["td3", "td3_reward_penalty"]
+    result = summary.summarize(rows, variants, [0], 200, 1, 1.0, sweep)
+    assert list(result["variants"]) == [
+        "td3",
+        "td3_reward_penalty[reward_penalty_weight=0.5]",
+        "td3_reward_penalty[reward_penalty_weight=1]",
+    ]
     penalty = result["variants"]["td3_reward_penalty[reward_penalty_weight=1]"]
     assert penalty["return_mean"] == -150.0
-    assert penalty["return_change_pct"] == pytest.approx(100 * (-150 + 130) / 130)
+    assert penalty["return_change_pct"] == pytest.approx(-50.0)
     assert result["sweep"] == {"reward_penalty_weight": [0.5, 1.0]}
     table = summary.format_table(result, "highway_driving")
     assert "td3_reward_penalty[reward_penalty_weight=0.5]" in table
+
+
+def test_a_variant_is_trained_once_per_setting_it_reads() -> None:
+    from std3_jax.variants import get_variant
+
+    sweep = sweep_lib.as_sweep({"lin_max_weight": [0.2, 0.4], "reward_penalty_weight": [1.0, 2.0]})
+    counts = {
+        name: len(sweep_lib.variant_points(sweep, get_variant(name)))
+        for name in ("td3", "td3_reward_penalty", "std3_s_lin", "std3_c_fix", "std3_c_adapt")
+    }
+    assert counts == {
+        "td3": 1,
+        "td3_reward_penalty": 2,
+        "std3_s_lin": 2,
+        "std3_c_fix": 1,
+        "std3_c_adapt": 1,
+    }
+    both = sweep_lib.as_sweep({"gamma": [0.9, 0.99], "lin_max_weight": [0.2, 0.4]})
+    assert sweep_lib.variant_points(both, get_variant("td3")) == [{"gamma": 0.9}, {"gamma": 0.99}]
 
 
 def test_cli_sweep_and_resume(tmp_path) -> None:
@@ -185,3 +214,20 @@ def test_learning_rates_are_swept_through_the_optimiser_state(tmp_path) -> None:
     rows = experiment.read_metrics(os.path.join(out, "metrics.csv"))
     by_lr = {r["critic_lr"]: r["critic_loss"] for r in rows if r["step"] == 700}
     assert set(by_lr) == {1e-3, 1e-2} and by_lr[1e-3] != by_lr[1e-2]
+
+
+def test_td3_beside_a_lambda_sweep_is_trained_once(tmp_path) -> None:
+    out = str(tmp_path / "once")
+    result = experiment.run(
+        TINY, "td3,std3_s_lin", 1, out, progress=False, make_plots=False,
+        sweep={"lin_max_weight": [0.1, 0.8]},
+    )  # fmt: skip
+    assert list(result["variants"]) == [
+        "td3", "std3_s_lin[lin_max_weight=0.1]", "std3_s_lin[lin_max_weight=0.8]"
+    ]  # fmt: skip
+    rows = experiment.read_metrics(os.path.join(out, "metrics.csv"))
+    assert len(rows) == 3 * 2
+    assert all(np.isnan(r["lin_max_weight"]) for r in rows if r["variant"] == "td3")
+    lin = result["variants"]["std3_s_lin[lin_max_weight=0.8]"]
+    expected = 100 * (lin["roughness_mean"] / result["variants"]["td3"]["roughness_mean"] - 1)
+    assert lin["roughness_change_pct"] == pytest.approx(expected)
