@@ -135,7 +135,7 @@ class RunSpec:
         values.pop("total_steps")
         payload = {"config": values, "runs": self.runs, "env": self.env}
         payload["state_layout"] = STATE_LAYOUT  # a state of another layout cannot be restored
-        if self.sweep:  # unswept runs keep the fingerprint they always had
+        if self.sweep:
             payload["sweep"] = self.sweep
         text = json.dumps(payload, sort_keys=True, default=str)
         return hashlib.sha256(text.encode()).hexdigest()[:16]
