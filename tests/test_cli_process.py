@@ -108,6 +108,37 @@ print("stepped", float(state.reward))
     assert "stepped" in result.stdout
 
 
+def test_a_swept_cli_run_opens_by_label_in_a_plain_python_process(cache, tmp_path):
+    """A `--sweep` run trained by the CLI on 2 devices, opened from plain `python` (JAX's
+    own device count): the spec's sweep and labels, the summary per point, and each point's
+    policy by its label."""
+    out = str(tmp_path / "swept")
+    args = [*TINY, "--variant", "td3,std3_s_lin", "--seeds", "1", "--out", out]
+    result = _cli([*args, "--sweep", "lin_max_weight=0.1,0.8"], cache)
+    assert result.returncode == 0, result.stderr
+    assert "std3_s_lin[lin_max_weight=0.8]" in result.stdout  # the printed table
+    code = f"""
+import json, jax, numpy as np, std3_jax
+from std3_jax.rundir import RunDir
+assert len(jax.devices()) != 2, jax.devices()
+spec = RunDir({out!r}).read_spec()
+print("labels", spec.labels)
+assert spec.sweep == (("lin_max_weight", (0.1, 0.8)),)
+summary = json.load(open({out!r} + "/summary.json"))
+assert list(summary["variants"]) == spec.labels
+obs = jax.numpy.array([0.3, -0.9, 1.7])
+actions = [float(jax.jit(std3_jax.load_policy({out!r}, label, 0))(obs)[0]) for label in spec.labels]
+assert all(abs(a) <= 2.0 for a in actions), actions
+print("actions", actions)
+"""
+    opened = _python(code, cache, devices=None)
+    assert opened.returncode == 0, opened.stderr
+    assert (
+        "labels ['td3', 'std3_s_lin[lin_max_weight=0.1]', 'std3_s_lin[lin_max_weight=0.8]']"
+        in opened.stdout
+    )
+
+
 @pytest.mark.parametrize("devices", [1, 3])
 def test_resume_extends_the_run_on_another_device_count(finished_run, cache, tmp_path, devices):
     run = str(tmp_path / "run")
