@@ -196,23 +196,16 @@ def pooled_groups(result_dir: str) -> dict[str, dict[str, np.ndarray]]:
     protocol, ranked by reward per step) pooled over seeds, from a piece's metrics.csv."""
     run_dir = RunDir(result_dir)
     spec = run_dir.read_spec()
-    rows = run_dir.read_metrics()
     best, last = summary.default_protocol(spec.config.env)
-    swept = sweep_lib.keys(spec.sweep)
-    groups: dict[str, dict[str, list[float]]] = {}
+    by_run = summary.rows_by_run(run_dir.read_metrics(), sweep_lib.keys(spec.sweep))
+    groups: dict[str, dict[str, np.ndarray]] = {}
     for label in spec.labels:
-        pooled: dict[str, list[float]] = {"performance": [], "smoothness": []}
-        for seed in spec.seeds:
-            mine = [r for r in rows if sweep_lib.row_label(r, swept) == label and r["seed"] == seed]
-            if not mine:
-                continue
-            steps = np.array([r["step"] for r in mine], float)
-            performance = np.array([r["eval_reward_per_step"] for r in mine])
-            s_tilde = np.array([r["eval_smoothness"] for r in mine])
-            idx = summary.best_evaluations(steps, performance, spec.config.total_steps, best, last)
-            pooled["performance"].extend(performance[idx])
-            pooled["smoothness"].extend(s_tilde[idx])
-        groups[label] = {k: np.asarray(v) for k, v in pooled.items()}
+        per_seed_rows = {seed: by_run.get((label, seed), []) for seed in spec.seeds}
+        pooled, _ = summary.pool_best(per_seed_rows, spec.config.total_steps, best, last)
+        groups[label] = {
+            "performance": pooled["reward_per_step"],
+            "smoothness": pooled["smoothness"],
+        }
     return groups
 
 

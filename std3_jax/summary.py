@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -91,6 +91,7 @@ def summarize(
     }
     if swept:
         out["sweep"] = {k: list(values) for k, values in sweep}
+    by_run = rows_by_run([r for r in rows if r["variant"] in variants], swept)
     references = {}
     td3 = get_variant("td3")
     for variant in variants:
@@ -99,7 +100,8 @@ def summarize(
             references[name] = sweep_lib.label(
                 "td3", {k: v for k, v in point.items() if not td3.ignores(k)}
             )
-            stats = _pooled(rows, variant, point, seeds, total_steps, best, last_fraction)
+            per_seed_rows = {seed: by_run.get((name, seed), []) for seed in seeds}
+            stats = _pooled_stats(per_seed_rows, total_steps, best, last_fraction)
             if stats is not None:
                 out["variants"][name] = {"variant": variant, **point, **stats} if swept else stats
     for name, stats in out["variants"].items():
@@ -117,26 +119,31 @@ def summarize(
     return out
 
 
-def _pooled(
-    rows: Sequence[dict[str, Any]],
-    variant: str,
-    point: dict[str, float],
-    seeds: Sequence[int],
+def rows_by_run(
+    rows: Sequence[dict[str, Any]], swept: Sequence[str] = ()
+) -> dict[tuple[str, int], list[dict[str, Any]]]:
+    """metrics.csv rows by run: (label, seed) → its rows in order (`sweep.row_label`)."""
+    by_run: dict[tuple[str, int], list[dict[str, Any]]] = {}
+    for r in rows:
+        by_run.setdefault((sweep_lib.row_label(r, swept), int(r["seed"])), []).append(r)
+    return by_run
+
+
+def pool_best(
+    per_seed_rows: Mapping[int, Sequence[dict[str, Any]]],
     total_steps: int,
     best: int,
     last_fraction: float,
-) -> dict[str, Any] | None:
-    """The pooled statistics of one variant at one sweep point (None: no rows)."""
+) -> tuple[dict[str, np.ndarray], dict[str, dict[str, Any]]]:
+    """The protocol's evaluations of one run group: per seed (its metrics.csv rows), the
+    `best` by R̃ in the last `last_fraction` of training, pooled over the seeds.
+
+    Returns (pooled values of every `POOLED` metric by its summary name, per-seed means
+    and finals); seeds without rows are left out.
+    """
     pooled: dict[str, list[float]] = {name: [] for name in POOLED.values()}
     per_seed = {}
-    for seed in seeds:
-        mine = [
-            r
-            for r in rows
-            if r["variant"] == variant
-            and int(r["seed"]) == seed
-            and all(float(r[k]) == v for k, v in point.items())
-        ]
+    for seed, mine in per_seed_rows.items():
         if not mine:
             continue
         steps = np.array([float(r["step"]) for r in mine])
@@ -154,15 +161,26 @@ def _pooled(
             "final_roughness": float(values["roughness"][-1]),
             "final_step": int(steps[-1]),
         }
+    return {name: np.asarray(v) for name, v in pooled.items()}, per_seed
+
+
+def _pooled_stats(
+    per_seed_rows: Mapping[int, Sequence[dict[str, Any]]],
+    total_steps: int,
+    best: int,
+    last_fraction: float,
+) -> dict[str, Any] | None:
+    """Mean ± std of the pooled evaluations of one run group (None: no rows)."""
+    pooled, per_seed = pool_best(per_seed_rows, total_steps, best, last_fraction)
     if not per_seed:
         return None
     stats: dict[str, Any] = {}
-    for name, pooled_values in pooled.items():
-        stats[f"{name}_mean"] = float(np.mean(pooled_values))
-        stats[f"{name}_std"] = float(np.std(pooled_values))
+    for name, values in pooled.items():
+        stats[f"{name}_mean"] = float(np.mean(values))
+        stats[f"{name}_std"] = float(np.std(values))
     seed_returns = [v["best_return_mean"] for v in per_seed.values()]
     stats["median_seed_return"] = float(np.median(seed_returns))
-    stats["num_points"] = len(pooled["return"])
+    stats["num_points"] = int(pooled["return"].size)
     stats["per_seed"] = per_seed
     return stats
 
