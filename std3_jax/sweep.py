@@ -118,7 +118,14 @@ def label(variant: str, point: Mapping[str, float]) -> str:
     or the variant's own name when nothing is swept."""
     if not point:
         return variant
-    return f"{variant}[{','.join(f'{k}={v:g}' for k, v in point.items())}]"
+    return f"{variant}[{','.join(f'{k}={_number(v)}' for k, v in point.items())}]"
+
+
+def _number(value: float) -> str:
+    """The shortest text that reads back as `value` (so distinct values get distinct
+    labels), without a trailing ".0": 0.4, 1, 1e-06."""
+    text = repr(float(value))
+    return text[:-2] if text.endswith(".0") else text
 
 
 def row_label(row: Mapping[str, Any], swept: Sequence[str]) -> str:

@@ -44,6 +44,11 @@ def test_parse_and_points() -> None:
         sweep_lib.label("std3_s_lin", {"lin_max_weight": 0.4}) == "std3_s_lin[lin_max_weight=0.4]"
     )
     assert sweep_lib.label("td3", {}) == "td3"
+    # Distinct values get distinct labels, however many digits they share.
+    assert sweep_lib.label("td3", {"tau": 1.0}) == "td3[tau=1]"
+    assert sweep_lib.label("td3", {"tau": 1e-6}) == "td3[tau=1e-06]"
+    close = [sweep_lib.label("td3", {"tau": v}) for v in (0.1234567, 0.1234568)]
+    assert close[0] != close[1]
 
 
 @pytest.mark.parametrize(
