@@ -194,7 +194,7 @@ def main(argv: list[str] | None = None) -> int:
 def _main(args: argparse.Namespace) -> int:
     from std3_jax import experiment, runtime, summary
     from std3_jax.errors import EXIT_INTERRUPTED, ConfigError, RunDirError, Std3Error
-    from std3_jax.sweep import parse_sweep
+    from std3_jax.sweep import parse_sweep, points
 
     def log(message: str) -> None:
         print(message, file=sys.stderr, flush=True)
@@ -225,10 +225,11 @@ def _main(args: argparse.Namespace) -> int:
         config = spec.config
         on = config.env if config.backend is None else f"{config.env} ({config.backend})"
         verb = "resuming" if prepared.resume else "training"
-        points = len(spec.labels) // len(spec.variants)
-        swept = f" × {points} sweep points" if spec.sweep else ""
+        swept = ""
+        if spec.sweep:  # a variant is trained once per setting it reads, so count the runs
+            swept = f" over {len(points(spec.sweep))} sweep points ({len(spec.runs)} runs)"
         print(
-            f"{verb} {','.join(spec.variant_names)}{swept} × {len(spec.seeds)} seeds on {on} "
+            f"{verb} {','.join(spec.variant_names)} × {len(spec.seeds)} seeds{swept} on {on} "
             f"for {config.total_steps} steps → {prepared.run_dir.path}",
             flush=True,
         )

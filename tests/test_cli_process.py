@@ -117,6 +117,7 @@ def test_a_swept_cli_run_opens_by_label_in_a_plain_python_process(cache, tmp_pat
     result = _cli([*args, "--sweep", "lin_max_weight=0.1,0.8"], cache)
     assert result.returncode == 0, result.stderr
     assert "std3_s_lin[lin_max_weight=0.8]" in result.stdout  # the printed table
+    assert "× 1 seeds over 2 sweep points (3 runs)" in result.stdout  # td3 trained once
     code = f"""
 import json, jax, numpy as np, std3_jax
 from std3_jax.rundir import RunDir
