@@ -55,8 +55,6 @@ __all__ = [
 ]
 
 MAX_RUNS = 65_536
-# A sweep as `sweep.as_sweep` takes it: {key: values}, ["key=v1,v2", ...] or a Sweep.
-SweepLike = sweep_lib.Sweep | dict[str, Sequence[float]] | Sequence[str] | None
 
 
 # ----- the run spec and its inputs ----------------------------------------------------------
@@ -66,7 +64,7 @@ def make_spec(
     seeds: int,
     setup: TrainSetup | None = None,
     first_seed: int = 0,
-    sweep: SweepLike = None,
+    sweep: sweep_lib.SweepLike = None,
 ) -> RunSpec:
     """Check the variants, sweep and seed count against `config` and record the env's
     facts."""
@@ -176,15 +174,15 @@ def prepare(
     out_dir: str,
     *,
     overwrite: bool = False,
-    sweep: SweepLike = None,
+    sweep: sweep_lib.SweepLike = None,
 ) -> Prepared:
     """Every check of a new run, in order; raises a `Std3Error` and writes nothing."""
     run_dir = RunDir(out_dir)
     run_dir.check_new(overwrite)
-    sweep_lib.as_sweep(sweep)  # a bad sweep is refused before any device starts
+    grid = sweep_lib.as_sweep(sweep)  # a bad sweep is refused before any device starts
     devices = runtime.start_devices()
     setup = make_setup(config)
-    spec = make_spec(config, variants, seeds, setup, sweep=sweep)
+    spec = make_spec(config, variants, seeds, setup, sweep=grid)
     prepared = Prepared(run_dir, spec, setup, devices, resume=False, overwrite=overwrite)
     check_memory(config, setup, prepared.num_padded, devices)
     return prepared
@@ -234,7 +232,7 @@ def run(
     hooks: Sequence[Hook] = (),
     prepared: Prepared | None = None,
     log: Callable[[str], None] | None = None,
-    sweep: SweepLike = None,
+    sweep: sweep_lib.SweepLike = None,
 ) -> dict[str, Any]:
     """Train all runs of `variants` × sweep points × `seeds` in one compiled program; write
     `out_dir`.

@@ -21,6 +21,8 @@ from std3_jax.variants import Variant, get_variant
 
 Sweep = tuple[tuple[str, tuple[float, ...]], ...]
 Point = dict[str, float]
+# Every spelling `as_sweep` takes: a Sweep, {key: values}, ["key=v1,v2", ...], or None.
+SweepLike = Sweep | Mapping[str, Sequence[float]] | Sequence[str] | None
 
 # Traced, but set by `--variant` (a variant is a `.replace` of these two).
 _BY_VARIANT = ("regularizer", "schedule")
@@ -79,7 +81,7 @@ def parse_sweep(specs: Sequence[str]) -> Sweep:
     return make_sweep(grid)
 
 
-def as_sweep(sweep: Sweep | Mapping[str, Sequence[float]] | Sequence[str] | None) -> Sweep:
+def as_sweep(sweep: SweepLike) -> Sweep:
     """Any accepted spelling of a sweep → a checked Sweep (None or empty: no sweep)."""
     if not sweep:
         return ()
