@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import functools
 import hashlib
 import io
 import json
@@ -87,7 +88,7 @@ class RunSpec:
     env: dict[str, Any]  # backend, observation_size, action_low/high, episode_length
     sweep: Sweep = ()
 
-    @property
+    @functools.cached_property  # derived once: runs, labels and the metric keys read it
     def groups(self) -> list[tuple[str, Variant, dict[str, float]]]:
         """(label, variant, point) of every variant × sweep point, in run-axis order."""
         return [
