@@ -44,32 +44,19 @@ class CounterEnv(Env):
         return "jax"
 
 
-class ClippingEnv(Env):
-    """Executes the requested action clipped to ±`limit` and reports it as
-    `info["executed_action"]`, as the highway's safety check does. obs = [steps, 0]."""
+class ClippingEnv(CounterEnv):
+    """A never-ending CounterEnv that executes the requested action clipped to ±`limit` and
+    reports it as `info["executed_action"]`, as the highway's safety check does."""
 
     def __init__(self, limit: float = 0.25):
+        super().__init__(terminate_at=0)
         self.limit = limit
 
     def reset(self, rng):
-        obs = jnp.zeros(2, jnp.float32)
-        info = {"executed_action": jnp.zeros(1, jnp.float32)}
-        return State(obs, obs, jnp.float32(0.0), jnp.float32(0.0), {}, info)
+        state = super().reset(rng)
+        return state.replace(info={"executed_action": jnp.zeros(1, jnp.float32)})
 
     def step(self, state, action):
-        obs = state.obs.at[0].add(1.0)
         executed = jnp.clip(action, -self.limit, self.limit)
-        info = {**state.info, "executed_action": executed}
-        return state.replace(pipeline_state=obs, obs=obs, reward=jnp.float32(1.0), info=info)
-
-    @property
-    def observation_size(self):
-        return 2
-
-    @property
-    def action_size(self):
-        return 1
-
-    @property
-    def backend(self):
-        return "jax"
+        stepped = super().step(state, action)
+        return stepped.replace(info={**state.info, "executed_action": executed})
