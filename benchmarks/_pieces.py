@@ -29,6 +29,11 @@ PARTIAL_TIMING = "partial_timing.json"  # in the work directory of an interrupte
 _LEGACY_PARTIAL_TIMING = "paper_table2_timing.json"
 
 
+def command_line(module: str, argv: Sequence[str] | None) -> str:
+    """The command that was run, for `timing.json`: `python -m MODULE` and its arguments."""
+    return f"python -m {module} " + " ".join(sys.argv[1:] if argv is None else argv)
+
+
 def piece_state(run_dir: RunDir, total_steps: int) -> str:
     """'new', 'partial' or 'finished' for the run directory of one piece."""
     if not os.path.exists(run_dir.file("config.json")):

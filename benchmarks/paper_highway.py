@@ -304,9 +304,7 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
 
 def main(argv: Sequence[str] | None = None) -> None:
     args = parse_args(argv)
-    command = "python -m benchmarks.paper_highway " + " ".join(
-        sys.argv[1:] if argv is None else argv
-    )
+    command = _pieces.command_line("benchmarks.paper_highway", argv)
     if args.figures_only:
         for path in write_figures(args.results, args.scale):
             print(f"wrote {path}")

@@ -418,9 +418,7 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
 
 def main(argv: Sequence[str] | None = None) -> None:
     args = parse_args(argv)
-    command = "python -m benchmarks.paper_table2 " + " ".join(
-        sys.argv[1:] if argv is None else argv
-    )
+    command = _pieces.command_line("benchmarks.paper_table2", argv)
     if args.table_only:
         for path in write_table(args.results, args.scale):
             print(f"wrote {path}")
