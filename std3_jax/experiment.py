@@ -65,9 +65,10 @@ def make_spec(
     setup: TrainSetup | None = None,
     first_seed: int = 0,
     sweep: sweep_lib.SweepLike = None,
+    exact: bool = False,
 ) -> RunSpec:
     """Check the variants, sweep and seed count against `config` and record the env's
-    facts."""
+    facts (`exact`: the padded run-axis layout, `runtime.run_layout`)."""
     if isinstance(seeds, bool) or not isinstance(seeds, int) or not 1 <= seeds <= MAX_RUNS:
         raise ConfigError(f"seeds must be an integer in [1, {MAX_RUNS}], got {seeds!r}")
     parsed: tuple[Variant, ...] = parse_variants(variants)
@@ -93,7 +94,8 @@ def make_spec(
         "action_high": np.asarray(info.action_high).tolist(),
         "episode_length": info.episode_length,
     }
-    return RunSpec(config, parsed, tuple(range(first_seed, first_seed + seeds)), env, grid)
+    seed_range = tuple(range(first_seed, first_seed + seeds))
+    return RunSpec(config, parsed, seed_range, env, grid, exact=exact)
 
 
 def memory_estimate_bytes(config: TrainConfig, setup: TrainSetup, num_runs: int) -> int:
@@ -163,8 +165,12 @@ class Prepared:
     overwrite: bool
 
     @property
+    def layout(self) -> runtime.RunLayout:
+        return runtime.run_layout(len(self.spec.runs), self.devices, self.spec.exact)
+
+    @property
     def num_padded(self) -> int:
-        return runtime.padded_run_count(len(self.spec.runs), len(self.devices))
+        return self.layout.num_padded
 
 
 def prepare(
@@ -175,16 +181,21 @@ def prepare(
     *,
     overwrite: bool = False,
     sweep: sweep_lib.SweepLike = None,
+    exact: bool = False,
 ) -> Prepared:
-    """Every check of a new run, in order; raises a `Std3Error` and writes nothing."""
+    """Every check of a new run, in order; raises a `Std3Error` and writes nothing.
+
+    `exact` pads the run axis to ≥ 2 runs per device so that each run equals itself in any
+    larger set bit for bit (`runtime.run_layout`); by default a run set smaller than the
+    device count trains unpadded on fewer devices."""
     run_dir = RunDir(out_dir)
     run_dir.check_new(overwrite)
     grid = sweep_lib.as_sweep(sweep)  # a bad sweep is refused before any device starts
     devices = runtime.start_devices()
     setup = make_setup(config)
-    spec = make_spec(config, variants, seeds, setup, sweep=grid)
+    spec = make_spec(config, variants, seeds, setup, sweep=grid, exact=exact)
     prepared = Prepared(run_dir, spec, setup, devices, resume=False, overwrite=overwrite)
-    check_memory(config, setup, prepared.num_padded, devices)
+    check_memory(config, setup, prepared.num_padded, prepared.layout.devices)
     return prepared
 
 
@@ -203,7 +214,13 @@ def prepare_resume(out_dir: str, total_steps: int | None = None) -> Prepared:
     devices = runtime.start_devices()
     setup = make_setup(spec.config)
     recorded = make_spec(
-        spec.config, spec.variant_names, len(spec.seeds), setup, spec.seeds[0], spec.sweep
+        spec.config,
+        spec.variant_names,
+        len(spec.seeds),
+        setup,
+        spec.seeds[0],
+        spec.sweep,
+        spec.exact,
     )
     if recorded.seeds != spec.seeds or recorded.env != spec.env:
         raise RunDirError(
@@ -211,7 +228,7 @@ def prepare_resume(out_dir: str, total_steps: int | None = None) -> Prepared:
             f"{spec.config.env!r}: recorded {spec.env}, built {recorded.env}"
         )
     prepared = Prepared(run_dir, spec, setup, devices, resume=True, overwrite=False)
-    check_memory(spec.config, setup, prepared.num_padded, devices)
+    check_memory(spec.config, setup, prepared.num_padded, prepared.layout.devices)
     return prepared
 
 
@@ -233,6 +250,7 @@ def run(
     prepared: Prepared | None = None,
     log: Callable[[str], None] | None = None,
     sweep: sweep_lib.SweepLike = None,
+    exact: bool = False,
 ) -> dict[str, Any]:
     """Train all runs of `variants` × sweep points × `seeds` in one compiled program; write
     `out_dir`.
@@ -256,6 +274,9 @@ def run(
       log: called with a line at each stage before training (warm-up, compiling).
       sweep: traced hyperparameters to vary, e.g. `{"lin_max_weight": [0.2, 0.4]}`: every
         combination of the values is trained for every variant and seed (`sweep`).
+      exact: pad the run axis to ≥ 2 runs per device, so that each run equals itself in any
+        larger set bit for bit; a run alone then costs as much as two per device (ignored
+        with `resume`: the directory's layout is kept).
 
     Returns:
       The summary dict (also written to summary.json).
@@ -269,7 +290,9 @@ def run(
         else:
             if config is None:
                 raise ConfigError("run() needs a config unless resume=True")
-            prepared = prepare(config, variants, seeds, out_dir, overwrite=overwrite, sweep=sweep)
+            prepared = prepare(
+                config, variants, seeds, out_dir, overwrite=overwrite, sweep=sweep, exact=exact
+            )
     default_best, default_last = summary.default_protocol(prepared.spec.config.env)
     summary_best = default_best if summary_best is None else summary_best
     summary_last_fraction = default_last if summary_last_fraction is None else summary_last_fraction
@@ -306,7 +329,7 @@ def _run(
     run_dir, spec, setup = prepared.run_dir, prepared.spec, prepared.setup
     config = spec.config
     num_runs = len(spec.runs)
-    sharding = runtime.run_sharding(prepared.devices)
+    sharding = runtime.run_sharding(prepared.layout.devices)
     keys, hparams = initial_inputs(spec)
     keys, hparams = jax.device_put(pad_runs((keys, hparams), prepared.num_padded), sharding)
     vmapped_init = jax.jit(jax.vmap(lambda k, h: init(setup, k, h)), out_shardings=sharding)
@@ -361,7 +384,8 @@ def _run(
             donate_argnums=0,
         )
         round_fn = wait(lambda: jitted_round.lower(state).compile())
-        log(f"compiled in {time.time() - t_compile:.1f} s")
+        compile_s = time.time() - t_compile
+        log(f"compiled in {compile_s:.1f} s")
         stop.exit_message = None
         hooks: list[Hook] = [
             check_finite_hook(spec),
@@ -373,7 +397,9 @@ def _run(
             hooks.append(bar_hook)
         hooks.extend(extra_hooks)
         last_chunk = config.num_chunks if max_chunks is None else min(max_chunks, config.num_chunks)
+        t_train = time.time()
         state, chunk, last = train_loop(round_fn, state, spec, first_chunk, last_chunk, hooks, stop)
+        train_s = time.time() - t_train
         if stop.requested and chunk < config.num_chunks:
             raise _stopped(stop, run_dir, store, spec)
     finally:
@@ -381,12 +407,22 @@ def _run(
             close_bar()
         store.close()
     elapsed = time.time() - t0
+    timing = {
+        "compile_s": round(compile_s, 2),
+        "train_s": round(train_s, 2),  # the chunks and the host hooks between them
+        # real runs only, not the padding
+        "env_steps_per_s": round(num_runs * (chunk - first_chunk) * config.eval_every / train_s, 1)
+        if train_s > 0
+        else None,
+        "devices": len(prepared.layout.devices),
+        "padded_runs": prepared.num_padded,
+    }
     if chunk < config.num_chunks:  # max_chunks: a resumable partial run
-        return {"chunks_done": chunk, "wall_time_s": elapsed}
+        return {"chunks_done": chunk, "wall_time_s": elapsed, "timing": timing}
     with stop.critical():
         return finish(
             run_dir, spec, state, summary_best, summary_last_fraction, make_plots, elapsed,
-            None if last is None else last.eval,
+            None if last is None else last.eval, timing,
         )  # fmt: skip
 
 
@@ -420,9 +456,11 @@ def finish(
     make_plots: bool,
     elapsed: float,
     last_eval: Any = None,
+    timing: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
     """Write the final policies, summary.json and the plots (`last_eval`: the last round's
-    `EvalMetrics`, for the action-trace plot)."""
+    `EvalMetrics`, for the action-trace plot; `timing`: this process's compile and training
+    times and rate)."""
     num_runs = len(spec.runs)
     policy = {
         "actor_params": state.actor_params,
@@ -441,6 +479,8 @@ def finish(
         sweep=spec.sweep,
     )
     result["wall_time_s"] = elapsed
+    if timing is not None:
+        result["timing"] = timing
     result["env"] = spec.config.env
     result["machine"] = machine_info()
     run_dir.write_summary(result)

@@ -87,6 +87,10 @@ class RunSpec:
     seeds: tuple[int, ...]
     env: dict[str, Any]  # backend, observation_size, action_low/high, episode_length
     sweep: Sweep = ()
+    # The run-axis layout (`runtime.run_layout`): ≥ 2 runs on every device, so that each run
+    # equals itself in any larger set bit for bit. Not in the fingerprint: a checkpoint
+    # restores under either layout.
+    exact: bool = False
 
     @functools.cached_property  # derived once: runs, labels and the metric keys read it
     def groups(self) -> list[tuple[str, Variant, dict[str, float]]]:
@@ -150,6 +154,7 @@ class RunSpec:
             "sweep": [[k, list(values)] for k, values in self.sweep],
             "runs": self.run_records(),
             "env": self.env,
+            "exact": self.exact,
             "fingerprint": self.fingerprint(),
         }
 
@@ -183,8 +188,16 @@ def spec_from_json(meta: Any, source: str = CONFIG_FILE) -> RunSpec:
         raise RunDirError(f"{source}: 'seeds' must be distinct integers, got {meta['seeds']}")
     if not isinstance(meta["env"], dict):
         raise RunDirError(f"{source}: 'env' must be an object")
+    exact = meta.get("exact", True)  # runs written before the key existed were padded
+    if not isinstance(exact, bool):
+        raise RunDirError(f"{source}: 'exact' must be true or false, got {exact!r}")
     return RunSpec(
-        config=config, variants=variants, seeds=seeds, env=dict(meta["env"]), sweep=sweep
+        config=config,
+        variants=variants,
+        seeds=seeds,
+        env=dict(meta["env"]),
+        sweep=sweep,
+        exact=exact,
     )
 
 

@@ -7,6 +7,7 @@ the persistent compilation cache.
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import os
 from collections.abc import Sequence
 
@@ -15,8 +16,9 @@ import numpy as np
 
 from std3_jax.errors import ResourceError
 
-# At least this many runs per device: XLA compiles a size-1 batch axis into an unbatched
-# program that rounds differently on CPU, so a run alone would not equal itself in a set.
+# With `exact`, at least this many runs per device: XLA compiles a size-1 batch axis into an
+# unbatched program that rounds differently on CPU, so a run alone would not equal itself in
+# a set.
 MIN_RUNS_PER_DEVICE = 2
 
 
@@ -57,10 +59,30 @@ def start_devices() -> list[jax.Device]:
         raise ResourceError(f"JAX could not start its devices: {first}") from None
 
 
-def padded_run_count(num_runs: int, num_devices: int) -> int:
-    """Runs on the run axis: a multiple of the device count, ≥ 2 runs per device."""
-    per_device = max(MIN_RUNS_PER_DEVICE, -(-num_runs // num_devices))
-    return per_device * num_devices
+@dataclasses.dataclass(frozen=True)
+class RunLayout:
+    """How the run axis is laid out: the devices it is split over and its padded length (a
+    multiple of their count; the extra runs repeat the last one and are dropped)."""
+
+    devices: tuple[jax.Device, ...]
+    num_padded: int
+
+
+def run_layout(num_runs: int, devices: Sequence[jax.Device], exact: bool = False) -> RunLayout:
+    """The run axis of `num_runs` runs on `devices`.
+
+    Default: no more devices than runs, and as few padding runs as the split allows (1 run:
+    one device, no padding). `exact`: every device, ≥ 2 runs on each, so every device runs a
+    batched program and each run equals itself in any larger set, bit for bit, at the cost
+    of the padding (a run alone computes 2 runs per device).
+    """
+    if num_runs < 1 or not devices:
+        raise ValueError(f"need runs and devices, got {num_runs} runs on {len(devices)} devices")
+    used = len(devices) if exact else min(len(devices), num_runs)
+    per_device = -(-num_runs // used)
+    if exact:
+        per_device = max(MIN_RUNS_PER_DEVICE, per_device)
+    return RunLayout(tuple(devices[:used]), per_device * used)
 
 
 def run_sharding(devices: Sequence[jax.Device]) -> jax.sharding.Sharding:

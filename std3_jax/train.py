@@ -90,6 +90,12 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="FRACTION",
         help="last fraction T_B/T_M of training they are taken from (default 0.2; highway 0.5)",
     )
+    parser.add_argument(
+        "--exact",
+        action="store_true",
+        help="pad the run axis to >= 2 runs per device so that every run equals itself in any "
+        "larger set bit for bit (a run alone then costs 2 runs per device)",
+    )
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     return parser
 
@@ -168,6 +174,7 @@ def _check_resume_flags(args: argparse.Namespace) -> None:
             ("--set", args.set or None),
             ("--sweep", args.sweep or None),
             ("--overwrite", args.overwrite or None),
+            ("--exact", args.exact or None),
         )
         if value is not None
     ]
@@ -219,7 +226,13 @@ def _main(args: argparse.Namespace) -> int:
             config, variants, seeds, out = resolve(args)
             sweep = parse_sweep(args.sweep)
             prepared = experiment.prepare(
-                config, variants, seeds, out, overwrite=args.overwrite, sweep=sweep
+                config,
+                variants,
+                seeds,
+                out,
+                overwrite=args.overwrite,
+                sweep=sweep,
+                exact=args.exact,
             )
         spec = prepared.spec
         config = spec.config

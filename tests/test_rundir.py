@@ -31,6 +31,27 @@ def test_spec_round_trips_through_config_json(tmp_path):
     assert not [n for n in os.listdir(run.path) if ".tmp" in n]  # written atomically
 
 
+def test_the_layout_is_recorded_and_older_runs_read_as_exact(tmp_path):
+    """Runs written before `exact` existed were padded to ≥ 2 runs per device: they resume
+    bit for bit only with that layout. The layout is not in the fingerprint."""
+    spec = _spec()
+    meta = spec.to_json()
+    assert meta["exact"] is False
+    exact = RunSpec(spec.config, spec.variants, spec.seeds, ENV, exact=True)
+    assert exact.fingerprint() == spec.fingerprint()
+    run = RunDir(str(tmp_path / "old"))
+    run.create(overwrite=False)
+    del meta["exact"]
+    with open(run.file("config.json"), "w") as f:
+        json.dump(meta, f)
+    assert run.read_spec().exact is True
+    meta["exact"] = "yes"
+    with open(run.file("config.json"), "w") as f:
+        json.dump(meta, f)
+    with pytest.raises(RunDirError, match="'exact' must be true or false"):
+        run.read_spec()
+
+
 def test_fingerprint_ignores_total_steps_only():
     base = _spec(total_steps=20_000, warmup_steps=10_000, eval_every=500)
     longer = _spec(total_steps=30_000, warmup_steps=10_000, eval_every=500)

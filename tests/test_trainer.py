@@ -13,6 +13,7 @@ import pytest
 
 from std3_jax import experiment, load_policy, schedules, trainer
 from std3_jax.config import TrainConfig
+from std3_jax.rundir import RunDir
 from std3_jax.trainer import make_train, make_train_fn
 from std3_jax.variants import SCHEDULE_ADAPTIVE, VARIANTS, make_hyperparams, stack
 
@@ -162,16 +163,17 @@ def test_make_train_fn_equals_the_host_loop(tmp_path):
     np.testing.assert_array_equal(final.env_steps, [700, 700])
 
 
-def _run(tmp_path, name, variants, seeds, config=TINY):
+def _run(tmp_path, name, variants, seeds, config=TINY, exact=False):
     out = os.path.join(tmp_path, name)
-    experiment.run(config, variants, seeds, out, progress=False, make_plots=False)
+    experiment.run(config, variants, seeds, out, progress=False, make_plots=False, exact=exact)
     return out, experiment.read_metrics(os.path.join(out, "metrics.csv"))
 
 
 def test_run_alone_equals_run_in_vmapped_set(tmp_path):
-    # A run alone is padded to a run axis of two per device, like the two-seed set.
-    alone_dir, alone = _run(tmp_path, "alone", "std3_c_lin", 1)
-    set_dir, together = _run(tmp_path, "set", "std3_c_lin", 2)
+    # exact: a run alone is padded to a run axis of two per device, like the two-seed set.
+    alone_dir, alone = _run(tmp_path, "alone", "std3_c_lin", 1, exact=True)
+    set_dir, together = _run(tmp_path, "set", "std3_c_lin", 2, exact=True)
+    assert RunDir(alone_dir).read_spec().exact  # recorded, so a resume keeps the layout
     mine = [r for r in together if r["variant"] == "std3_c_lin" and r["seed"] == 0]
     assert len(mine) == len(alone) == 2
     for a, b in zip(alone, mine):

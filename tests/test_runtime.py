@@ -1,0 +1,54 @@
+"""The run-axis layout: a run set smaller than the device count trains unpadded on fewer
+devices; `exact` pads to ≥ 2 runs per device on every device."""
+
+import jax
+import pytest
+
+from std3_jax import experiment, runtime
+from std3_jax.config import TrainConfig
+from std3_jax.rundir import RunDir
+
+TINY = TrainConfig(
+    total_steps=700, warmup_steps=500, eval_every=100, eval_episodes=1, batch_size=16,
+    buffer_size=700, actor_hidden=(8,), critic_hidden=(8,),
+)  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    ("runs", "devices", "exact", "used", "padded"),
+    [
+        (1, 2, False, 1, 1),  # one run: one device, nothing computed twice
+        (2, 2, False, 2, 2),
+        (3, 2, False, 2, 4),  # an uneven split pads one run
+        (5, 1, False, 1, 5),
+        (1, 2, True, 2, 4),  # exact: 2 runs on every device
+        (3, 2, True, 2, 4),
+        (5, 2, True, 2, 6),
+        (1, 1, True, 1, 2),
+    ],
+)
+def test_run_layout(runs, devices, exact, used, padded):
+    cpus = [object()] * devices  # only counted
+    layout = runtime.run_layout(runs, cpus, exact)
+    assert (len(layout.devices), layout.num_padded) == (used, padded)
+
+
+def test_run_layout_refuses_nothing_to_lay_out():
+    with pytest.raises(ValueError, match="need runs and devices"):
+        runtime.run_layout(0, jax.devices())
+
+
+def test_a_single_run_trains_on_one_device_unpadded_and_resumes_bit_for_bit(tmp_path):
+    assert len(jax.devices()) == 2  # conftest: two host devices, as the CLI on 2 cores
+    out = str(tmp_path / "one")
+    prepared = experiment.prepare(TINY, "td3", 1, out)
+    assert (len(prepared.layout.devices), prepared.num_padded) == (1, 1)
+    assert not prepared.spec.exact
+    experiment.run(prepared=prepared, progress=False, make_plots=False, max_chunks=1)
+    assert RunDir(out).read_spec().exact is False  # config.json keeps the layout
+    experiment.run(resume=True, out_dir=out, progress=False, make_plots=False)
+    full = str(tmp_path / "full")
+    experiment.run(TINY, "td3", 1, full, progress=False, make_plots=False)
+    assert experiment.read_metrics(out + "/metrics.csv") == experiment.read_metrics(
+        full + "/metrics.csv"
+    )
