@@ -105,8 +105,15 @@ def test_a_grid_compiles_once_and_each_point_equals_its_settings_alone(tmp_path,
 
     point = {"lin_max_weight": 0.8, "f_p1": 0.3}
     alone_dir = str(tmp_path / "alone")
+    # exact: 2 runs on 2 devices would otherwise be 1 per device, an unbatched program
     experiment.run(
-        TINY.replace(**point), "std3_s_lin", 2, alone_dir, progress=False, make_plots=False
+        TINY.replace(**point),
+        "std3_s_lin",
+        2,
+        alone_dir,
+        progress=False,
+        make_plots=False,
+        exact=True,
     )
     alone = experiment.read_metrics(os.path.join(alone_dir, "metrics.csv"))
     mine = [r for r in rows if r["lin_max_weight"] == 0.8 and r["f_p1"] == 0.3]
