@@ -80,6 +80,26 @@ def insert(state: ReplayBufferState, transition: Transition) -> ReplayBufferStat
     )
 
 
+def insert_many(state: ReplayBufferState, transitions: Transition) -> ReplayBufferState:
+    """Write a batch of transitions [n, ...] (the run's n envs) in order, wrapping around and
+    overwriting the oldest once full; n must not exceed the capacity."""
+    n = transitions.reward.shape[0]
+    cap = capacity(state)
+    if n > cap:
+        raise ValueError(f"cannot insert {n} transitions into a buffer of {cap}")
+    positions = (state.insert_position + jnp.arange(n)) % cap
+    data = jax.tree.map(
+        lambda store, x: store.at[positions].set(jnp.asarray(x, store.dtype)),
+        state.data,
+        transitions,
+    )
+    return ReplayBufferState(
+        data=data,
+        insert_position=(state.insert_position + n) % cap,
+        size=jnp.minimum(state.size + n, cap),
+    )
+
+
 def sample(state: ReplayBufferState, key: jax.Array, batch_size: int) -> Transition:
     """A uniform batch [batch_size, ...] drawn with replacement from the filled part."""
     indices = jax.random.randint(key, (batch_size,), 0, jnp.maximum(state.size, 1))

@@ -57,6 +57,11 @@ class TrainConfig:
     actor_hidden: tuple[int, ...] = (400, 300)
     critic_hidden: tuple[int, ...] = (400, 300)
     policy_delay: int = 2
+    # The replay ratio (static): each training step steps `num_envs` envs of the run at once
+    # and makes `updates_per_step` critic updates per env step (an actor update every
+    # `policy_delay` of them); 1 and 1 are TD3's one transition per critic update.
+    num_envs: int = 1
+    updates_per_step: int = 1
     noise_type: str = "gaussian"
     normalize_obs: bool = True
     normalize_reward: bool = True
@@ -141,6 +146,8 @@ INT_FIELDS = (
     "batch_size",
     "buffer_size",
     "policy_delay",
+    "num_envs",
+    "updates_per_step",
 )
 BOOL_FIELDS = ("normalize_obs", "normalize_reward", "use_smoothing", "use_spatial")
 BOOL_FIELDS += ("use_reward_penalty",)
@@ -153,6 +160,7 @@ CHOICES = {
 }
 # Largest network width accepted; wider layers are almost surely a typo.
 MAX_WIDTH = 65_536
+MAX_NUM_ENVS = 65_536
 
 
 def _int_field(name: str, value: Any, lo: int, hi: int = MAX_STEPS) -> None:
@@ -201,6 +209,8 @@ def validate(config: TrainConfig) -> None:
     for name in ("total_steps", "eval_every", "eval_episodes", "batch_size", "buffer_size"):
         _int_field(name, getattr(config, name), 1)
     _int_field("policy_delay", config.policy_delay, 1, 1000)
+    _int_field("num_envs", config.num_envs, 1, MAX_NUM_ENVS)
+    _int_field("updates_per_step", config.updates_per_step, 1, 1000)
     _int_field("eval_episodes", config.eval_episodes, 1, 10_000)
     if config.episode_length is not None:
         _int_field("episode_length", config.episode_length, 1, 10_000_000)
@@ -216,10 +226,23 @@ def validate(config: TrainConfig) -> None:
             f"total_steps - warmup_steps = {train_steps} must be a multiple of "
             f"eval_every = {config.eval_every} (training runs in chunks of eval_every steps)"
         )
-    if config.eval_every % config.policy_delay:
+    if config.eval_every % (config.policy_delay * config.num_envs):
+        per_step = f"policy_delay = {config.policy_delay}"
+        if config.num_envs > 1:
+            per_step = f"policy_delay × num_envs = {config.policy_delay * config.num_envs}"
         raise ConfigError(
-            f"eval_every = {config.eval_every} must be a multiple of "
-            f"policy_delay = {config.policy_delay}"
+            f"eval_every = {config.eval_every} must be a multiple of {per_step} (the env "
+            "steps of one training step)"
+        )
+    if config.warmup_steps % config.num_envs:
+        raise ConfigError(
+            f"warmup_steps = {config.warmup_steps} must be a multiple of num_envs = "
+            f"{config.num_envs} (the warm-up steps all envs of a run together)"
+        )
+    if config.buffer_size < config.num_envs:
+        raise ConfigError(
+            f"buffer_size = {config.buffer_size} must be >= num_envs = {config.num_envs} (one "
+            "training step stores a transition per env)"
         )
     if config.buffer_size < config.batch_size:
         raise ConfigError(

@@ -58,12 +58,13 @@ class NormalizerState:
     discounted_return: jax.Array
 
 
-def init(observation_size: int) -> NormalizerState:
-    """Fresh normaliser state for one environment."""
+def init(observation_size: int, per_env: tuple[int, ...] = ()) -> NormalizerState:
+    """Fresh normaliser state for one run: one environment, or `per_env = (num_envs,)`
+    environments stepped together (one discounted return each, shared statistics)."""
     return NormalizerState(
         obs_rms=rms_init((observation_size,)),
         return_rms=rms_init(()),
-        discounted_return=jnp.float32(0.0),
+        discounted_return=jnp.zeros(per_env, jnp.float32),
     )
 
 
@@ -74,11 +75,14 @@ def update(
     done: jax.Array,
     gamma: jax.Array,
 ) -> NormalizerState:
-    """One env step of VecNormalize: update obs stats with the new observation, the return
-    stats with R ← γR + r, and reset R at episode ends (terminated or truncated)."""
-    obs_rms = rms_update(state.obs_rms, next_obs[None])
+    """One env step of VecNormalize: update obs stats with the new observation(s), the
+    return stats with R ← γR + r, and reset R at episode ends (terminated or truncated).
+
+    One env: `next_obs` [obs], `reward` and `done` scalars; n envs: a leading axis n on
+    each, folded into the statistics as one batch, as VecNormalize does."""
+    obs_rms = rms_update(state.obs_rms, next_obs.reshape(-1, next_obs.shape[-1]))
     ret = state.discounted_return * gamma + reward
-    return_rms = rms_update(state.return_rms, ret[None])
+    return_rms = rms_update(state.return_rms, ret.reshape(-1))
     ret = jnp.where(done > 0, 0.0, ret)
     return NormalizerState(obs_rms=obs_rms, return_rms=return_rms, discounted_return=ret)
 

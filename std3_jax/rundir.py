@@ -45,6 +45,9 @@ SCHEMA_VERSION = 1
 # The TrainState's pytree layout, in the checkpoint fingerprint: 2 = the learning rates in
 # the optimiser states (optax.inject_hyperparams). Bump it when the state's leaves change.
 STATE_LAYOUT = 2
+# Fields added after STATE_LAYOUT 2, left out of the fingerprint at these defaults so that
+# the checkpoints of earlier runs (which trained with them) still resume.
+FINGERPRINT_DEFAULTS = {"num_envs": 1, "updates_per_step": 1}
 CONFIG_FILE = "config.json"
 METRICS_FILE = "metrics.csv"
 SUMMARY_FILE = "summary.json"
@@ -138,6 +141,9 @@ class RunSpec:
         `--resume DIR --total-steps N` may raise."""
         values = to_dict(self.config)
         values.pop("total_steps")
+        for name, default in FINGERPRINT_DEFAULTS.items():
+            if values.get(name) == default:  # as before the field existed
+                values.pop(name)
         payload = {"config": values, "runs": self.runs, "env": self.env}
         payload["state_layout"] = STATE_LAYOUT  # a state of another layout cannot be restored
         if self.sweep:

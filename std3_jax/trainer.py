@@ -246,38 +246,61 @@ def penalized_reward(
     return env_state.reward + weight * reward_penalty(setup, state, action)
 
 
+def _env_transition(
+    setup: TrainSetup, state: TrainState, action: jax.Array
+) -> tuple[EnvState, buffer.Transition]:
+    """Step one env of the run (`state.env_state`, `state.prev_action` unbatched)."""
+    env_state = setup.train_env.step(state.env_state, env_units(setup, action))
+    truncated = env_state.info["truncation"]
+    reward = env_state.reward
+    if setup.config.use_reward_penalty:
+        reward = penalized_reward(setup, state, env_state, action)
+    transition = buffer.Transition(
+        obs=state.env_state.obs,
+        action=action,
+        reward=reward,
+        next_obs=env_state.info["final_obs"],
+        terminated=env_state.done * (1.0 - truncated),
+        truncated=truncated,
+    )
+    return env_state, transition
+
+
+def _per_env_axes(state: TrainState) -> Any:
+    """`vmap` axes of a state whose env fields carry a leading `num_envs` axis."""
+    axes = jax.tree.map(lambda _: None, state)
+    return axes.replace(env_state=0, prev_action=0, exploration_state=0)
+
+
 def env_step(setup: TrainSetup, state: TrainState, action: jax.Array) -> TrainState:
-    """Step the training env with an agent-unit action, store the transition, update the
-    normalisation statistics.
+    """Step the run's training env(s) with agent-unit actions ([A], or [num_envs, A]),
+    store the transitions, update the normalisation statistics.
 
     The buffer keeps the agent's own action, not the one an env with a safety check
     executes (`info["executed_action"]`, the highway's clip to its safe box): the critic
     learns Q(s, a) of what the policy asked for, and the clip is part of the dynamics.
     Evaluation measures roughness on the executed action (`evaluation`)."""
-    hp = state.hparams
-    env_state = setup.train_env.step(state.env_state, env_units(setup, action))
+    num_envs = setup.config.num_envs
+    if num_envs == 1:
+        env_state, transition = _env_transition(setup, state, action)
+        stored = buffer.insert(state.buffer, transition)
+    else:
+        chex.assert_shape(action, (num_envs, setup.info.action_size))
+        env_state, transition = jax.vmap(
+            lambda s, a: _env_transition(setup, s, a), in_axes=(_per_env_axes(state), 0)
+        )(state, action)
+        stored = buffer.insert_many(state.buffer, transition)
     done = env_state.done
-    truncated = env_state.info["truncation"]
-    reward = env_state.reward
-    if setup.config.use_reward_penalty:
-        reward = penalized_reward(setup, state, env_state, action)
-    final_obs = env_state.info["final_obs"]
-    transition = buffer.Transition(
-        obs=state.env_state.obs,
-        action=action,
-        reward=reward,
-        next_obs=final_obs,
-        terminated=done * (1.0 - truncated),
-        truncated=truncated,
+    normalizer = normalization.update(
+        state.normalizer, transition.next_obs, transition.reward, done, state.hparams.gamma
     )
-    normalizer = normalization.update(state.normalizer, final_obs, reward, done, hp.gamma)
     return state.replace(
-        buffer=buffer.insert(state.buffer, transition),
+        buffer=stored,
         normalizer=normalizer,
         env_state=env_state,
-        exploration_state=jnp.where(done > 0, 0.0, state.exploration_state),
+        exploration_state=jnp.where(done[..., None] > 0, 0.0, state.exploration_state),
         prev_action=action,
-        env_steps=state.env_steps + 1,
+        env_steps=state.env_steps + num_envs,
     )
 
 
@@ -290,6 +313,12 @@ def init(setup: TrainSetup, key: jax.Array, hparams: HyperParams) -> TrainState:
     """Networks, optimisers, an empty buffer and a reset env, then the warm-up."""
     info = setup.info
     key, actor_key, critic_key, env_key, warmup_key = jax.random.split(key, 5)
+    num_envs = setup.config.num_envs
+    per_env = () if num_envs == 1 else (num_envs,)  # the env fields' leading axis
+    if num_envs == 1:
+        env_state = setup.train_env.reset(env_key)
+    else:
+        env_state = jax.vmap(setup.train_env.reset)(jax.random.split(env_key, num_envs))
     obs = jnp.zeros((1, info.observation_size))
     act = jnp.zeros((1, info.action_size))
     actor_params = setup.actor.init(actor_key, obs)
@@ -306,10 +335,10 @@ def init(setup: TrainSetup, key: jax.Array, hparams: HyperParams) -> TrainState:
             setup.critic_optimizer.init(critic_params), hparams.critic_lr
         ),
         buffer=buffer.init(setup.config.buffer_size, info.observation_size, info.action_size),
-        normalizer=normalization.init(info.observation_size),
-        env_state=setup.train_env.reset(env_key),
-        exploration_state=jnp.zeros(info.action_size),
-        prev_action=jnp.zeros(info.action_size),
+        normalizer=normalization.init(info.observation_size, per_env),
+        env_state=env_state,
+        exploration_state=jnp.zeros((*per_env, info.action_size)),
+        prev_action=jnp.zeros((*per_env, info.action_size)),
         smoothing=SmoothingState(
             adaptive_weight=jnp.asarray(hparams.adapt_init_weight, jnp.float32),
             roughness_ema=schedules.ema_init(),
@@ -325,12 +354,14 @@ def init(setup: TrainSetup, key: jax.Array, hparams: HyperParams) -> TrainState:
 
 def warmup(setup: TrainSetup, state: TrainState, key: jax.Array) -> TrainState:
     """`warmup_steps` uniformly random actions, as its own scan (no per-seed `lax.cond`)."""
+    num_envs = setup.config.num_envs
+    shape = (setup.info.action_size,) if num_envs == 1 else (num_envs, setup.info.action_size)
 
     def warmup_step(state: TrainState, key: jax.Array) -> tuple[TrainState, None]:
-        action = jax.random.uniform(key, (setup.info.action_size,), minval=-1.0, maxval=1.0)
+        action = jax.random.uniform(key, shape, minval=-1.0, maxval=1.0)
         return env_step(setup, state, action), None
 
-    keys = jax.random.split(key, setup.config.warmup_steps)
+    keys = jax.random.split(key, setup.config.warmup_steps // num_envs)
     state, _ = jax.lax.scan(warmup_step, state, keys)
     return state
 
@@ -408,7 +439,8 @@ def actor_update(
 def collect_and_update_critic(
     setup: TrainSetup, state: TrainState
 ) -> tuple[TrainState, tuple[jax.Array, jax.Array]]:
-    """One env step with the behaviour policy, then one critic update."""
+    """One env step with the behaviour policy (in each of the run's envs), then one critic
+    update."""
     key, explore_key, sample_key, noise_key = jax.random.split(state.key, 4)
     state, action = explore(setup, state.replace(key=key), explore_key)
     state = env_step(setup, state, action)
@@ -417,11 +449,27 @@ def collect_and_update_critic(
     return state, (loss, q)
 
 
-def training_step(setup: TrainSetup, state: TrainState) -> tuple[TrainState, StepMetrics]:
-    """`policy_delay` env steps and critic updates, then one actor and target update."""
+def update_critic(
+    setup: TrainSetup, state: TrainState
+) -> tuple[TrainState, tuple[jax.Array, jax.Array]]:
+    """One critic update on a fresh batch, no env step (`updates_per_step` > 1)."""
+    key, sample_key, noise_key = jax.random.split(state.key, 3)
+    state = state.replace(key=key)
+    batch = sample_batch(setup, state, sample_key)
+    state, loss, q = critic_update(setup, state, batch, noise_key)
+    return state, (loss, q)
+
+
+def update_block(
+    setup: TrainSetup, state: TrainState, collect: bool
+) -> tuple[TrainState, StepMetrics]:
+    """`policy_delay` critic updates (each after an env step if `collect`), then one actor
+    and target update."""
 
     def critic_only(state: TrainState, _) -> tuple[TrainState, tuple[jax.Array, jax.Array]]:
-        return collect_and_update_critic(setup, state)
+        if collect:
+            return collect_and_update_critic(setup, state)
+        return update_critic(setup, state)
 
     state, (critic_losses, qs) = jax.lax.scan(
         critic_only, state, None, length=setup.config.policy_delay
@@ -442,9 +490,35 @@ def training_step(setup: TrainSetup, state: TrainState) -> tuple[TrainState, Ste
     )
 
 
+def training_step(setup: TrainSetup, state: TrainState) -> tuple[TrainState, StepMetrics]:
+    """`policy_delay` env steps, each followed by a critic update, then one actor and
+    target update (TD3's update); with `updates_per_step` = U > 1, then U − 1 more blocks
+    of `policy_delay` critic updates and an actor update, on the same data. So U critic
+    updates per env step, one actor update every `policy_delay` of them."""
+    state, first = update_block(setup, state, collect=True)
+    extra = setup.config.updates_per_step - 1
+    if extra == 0:
+        return state, first
+    state, more = jax.lax.scan(
+        lambda state, _: update_block(setup, state, collect=False), state, None, length=extra
+    )
+    mean = lambda x, xs: (x + jnp.sum(xs)) / (extra + 1)  # noqa: E731
+    return state, StepMetrics(
+        critic_loss=mean(first.critic_loss, more.critic_loss),
+        actor_loss=mean(first.actor_loss, more.actor_loss),
+        q_value=mean(first.q_value, more.q_value),
+        smoothness_penalty=mean(first.smoothness_penalty, more.smoothness_penalty),
+        spatial_penalty=mean(first.spatial_penalty, more.spatial_penalty),
+        smoothing_weight=more.smoothing_weight[-1],
+        nonfinite=first.nonfinite | jnp.any(more.nonfinite),
+    )
+
+
 def train_chunk(setup: TrainSetup, state: TrainState) -> tuple[TrainState, ChunkMetrics]:
-    """`eval_every` env steps: a scan of `eval_every / policy_delay` training steps."""
-    num_steps = setup.config.eval_every // setup.config.policy_delay
+    """`eval_every` env steps: a scan of `eval_every / (policy_delay · num_envs)` training
+    steps."""
+    config = setup.config
+    num_steps = config.eval_every // (config.policy_delay * config.num_envs)
     state, per_step = jax.lax.scan(
         lambda state, _: training_step(setup, state), state, None, length=num_steps
     )

@@ -3,6 +3,7 @@
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 from std3_jax import buffer
 
@@ -38,3 +39,23 @@ def test_sample_only_filled_part():
     assert batch.obs.shape == (256, 2) and batch.action.shape == (256, 1)
     assert set(np.unique(batch.reward).tolist()) == {1.0, 2.0, 3.0}
     np.testing.assert_array_equal(batch.next_obs[:, 0], batch.reward + 1)
+
+
+def test_insert_many_writes_in_order_and_wraps_like_single_inserts():
+    many, single = buffer.init(5, 2, 1), buffer.init(5, 2, 1)
+    insert_many = jax.jit(buffer.insert_many)
+    for start in (0, 3, 6):  # 3 transitions at a time: the second and third wrap around
+        batch = jax.tree.map(lambda *xs: jnp.stack(xs), *[_transition(start + i) for i in range(3)])
+        many = insert_many(many, batch)
+        for i in range(3):
+            single = buffer.insert(single, _transition(start + i))
+    assert int(many.size) == 5 and int(many.insert_position) == 9 % 5
+    np.testing.assert_array_equal(many.data.reward, [5, 6, 7, 8, 4])
+    for got, want in zip(jax.tree.leaves(many), jax.tree.leaves(single)):
+        np.testing.assert_array_equal(got, want)
+
+
+def test_insert_many_refuses_more_than_the_capacity():
+    batch = jax.tree.map(lambda *xs: jnp.stack(xs), *[_transition(i) for i in range(3)])
+    with pytest.raises(ValueError, match="cannot insert 3 transitions into a buffer of 2"):
+        buffer.insert_many(buffer.init(2, 2, 1), batch)

@@ -89,3 +89,33 @@ def test_initial_statistics_are_sb3s():
         [10.0, -3.0],
         rtol=1e-6,
     )
+
+
+def test_several_envs_match_sb3_vecnormalize_with_as_many_envs():
+    """n envs stepped together: VecNormalize folds the n observations and the n discounted
+    returns into the statistics as one batch per step, and resets each env's return at its
+    own episode end."""
+    rng = np.random.default_rng(1)
+    steps, n, gamma = 300, 4, 0.98
+    observations = rng.normal(size=(steps, n, 3)).astype(np.float32) * [1.0, 3.0, 0.2]
+    rewards = rng.normal(-1.0, 2.0, size=(steps, n)).astype(np.float32)
+    dones = (rng.random((steps, n)) < 0.05).astype(np.float32)
+    obs_rms, ret_rms, ret = NumpyRunningMeanStd((3,)), NumpyRunningMeanStd(), np.zeros(n)
+    for obs, reward, done in zip(observations, rewards, dones):
+        obs_rms.update(obs)
+        ret = ret * gamma + reward
+        ret_rms.update(ret)
+        ret[done > 0] = 0.0
+
+    def step(state, inputs):
+        return normalization.update(state, *inputs, jnp.float32(gamma)), None
+
+    final, _ = jax.jit(lambda s, xs: jax.lax.scan(step, s, xs))(
+        normalization.init(3, (n,)), (observations, rewards, dones)
+    )
+    assert final.discounted_return.shape == (n,)
+    np.testing.assert_allclose(final.obs_rms.mean, obs_rms.mean, atol=1e-5, rtol=1e-5)
+    np.testing.assert_allclose(final.obs_rms.var, obs_rms.var, atol=1e-5, rtol=1e-5)
+    np.testing.assert_allclose(final.obs_rms.count, obs_rms.count, rtol=1e-6)
+    np.testing.assert_allclose(final.return_rms.var, ret_rms.var, rtol=1e-5)
+    np.testing.assert_allclose(final.discounted_return, ret, rtol=1e-5, atol=1e-6)
