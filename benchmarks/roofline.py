@@ -1,0 +1,207 @@
+"""A roofline for one TD3 / STD3_S / STD3_C update: how much of the matmul limit it reaches.
+
+For each batch size and variant, on pendulum with the paper's 400×300 networks, one run on
+one XLA device:
+
+- `useful_flops`: the matmul FLOPs one update block needs, counted from the layer shapes
+  (`policy_delay` critic updates and one actor update; 2·n·in·out per dense layer forward,
+  the same again for each of the weight and input gradients it needs). The actor update
+  needs Q₁ only, and only the input gradient of the critic.
+- `xla_flops`: what XLA's cost analysis counts for the compiled critic and actor updates
+  (everything they compute: elementwise work, and matmuls the update does not need).
+- `limit_gflops`: the rate of a program of the same matmuls, the same shapes in the same
+  order, and nothing else (`matmul_program`): the most the update could reach on this
+  machine with XLA's matmuls.
+- `update_gflops`: `useful_flops` / the measured time of one update block (a `lax.scan` of
+  them, replayed from a filled buffer); `training_gflops`: the same FLOPs per env step
+  / the measured time of `train_chunk` per env step (env step, buffer insert, sampling and
+  updates). Each is also given as a fraction of the limit.
+
+Prints one JSON document.
+
+    python -m benchmarks.roofline [--batch-sizes 100,256] [--blocks 200] [--repeats 3]
+"""
+
+from __future__ import annotations
+
+import argparse
+from collections.abc import Sequence
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+
+from std3_jax import trainer
+from std3_jax.config import TrainConfig
+from std3_jax.machine import machine_info
+from std3_jax.variants import make_hyperparams
+
+if __package__:
+    from benchmarks import _common
+else:  # `python benchmarks/roofline.py`: this folder is sys.path[0]
+    import _common
+
+VARIANTS = ("td3", "std3_s_fix", "std3_c_fix")
+
+# One matmul: (rows, inner, cols), 2·rows·inner·cols FLOPs.
+Matmul = tuple[int, int, int]
+
+
+def mlp_matmuls(
+    sizes: Sequence[int], rows: int, forward: bool, weight_grads: bool, input_grads: bool
+) -> list[Matmul]:
+    """The matmuls of an MLP with layer widths `sizes` (input first) on `rows` rows: the
+    forward pass, and the backward pass's weight and input gradients (the first layer's
+    input gradient only if `input_grads`, i.e. the input itself needs a gradient)."""
+    layers = list(zip(sizes[:-1], sizes[1:]))
+    out: list[Matmul] = []
+    if forward:
+        out += [(rows, n_in, n_out) for n_in, n_out in layers]
+    if not (weight_grads or input_grads):
+        return out
+    for i, (n_in, n_out) in reversed(list(enumerate(layers))):
+        if weight_grads:
+            out.append((n_in, rows, n_out))  # xᵀ · δ
+        if i > 0 or input_grads:
+            out.append((rows, n_out, n_in))  # δ · Wᵀ
+    return out
+
+
+def update_matmuls(config: TrainConfig, obs_size: int, action_size: int, variant: str):
+    """The matmuls one update block needs: `policy_delay` critic updates, one actor update."""
+    batch = config.batch_size
+    actor = [obs_size, *config.actor_hidden, action_size]
+    critic = [obs_size + action_size, *config.critic_hidden, 1]
+    critic_update = (
+        mlp_matmuls(actor, batch, True, False, False)  # μ'(s') of the target actor
+        + 2 * mlp_matmuls(critic, batch, True, False, False)  # Q'₁, Q'₂
+        + 2 * mlp_matmuls(critic, batch, True, True, False)  # Q₁, Q₂ and their gradients
+    )
+    actor_rows = batch if variant == "td3" else 2 * batch  # μ(s_t), and μ(s_{t+1}) for STD3
+    actor_update = mlp_matmuls(actor, actor_rows, True, True, False) + mlp_matmuls(
+        critic, batch, True, False, True
+    )  # Q₁(s, μ(s)) only, its gradient with respect to the action
+    return config.policy_delay * critic_update + actor_update
+
+
+def flops(matmuls: Sequence[Matmul]) -> int:
+    return sum(2 * m * k * n for m, k, n in matmuls)
+
+
+def matmul_program(matmuls: Sequence[Matmul], blocks: int):
+    """A jitted program of `blocks` × the matmuls, each on its own operands, chained
+    through a scalar so that XLA keeps every one in the loop (the smaller operand is
+    nudged by the carry); returns (fn, args)."""
+    key = jax.random.PRNGKey(0)
+    operands = []
+    for i, (m, k, n) in enumerate(matmuls):
+        a_key, b_key = jax.random.split(jax.random.fold_in(key, i))
+        operands.append((jax.random.normal(a_key, (m, k)), jax.random.normal(b_key, (k, n))))
+
+    def block(carry: jax.Array, _: None) -> tuple[jax.Array, None]:
+        total = carry
+        for a, b in operands:
+            if a.size <= b.size:
+                a = a + carry * 1e-30
+            else:
+                b = b + carry * 1e-30
+            total = total + jnp.dot(a, b)[0, 0]
+        return total, None
+
+    fn = jax.jit(lambda c: jax.lax.scan(block, c, None, length=blocks)[0])
+    return fn, (jnp.float32(0.0),)
+
+
+def _xla_flops(fn: Any, *args: Any) -> float:
+    """FLOPs of the compiled `fn(*args)` by XLA's cost analysis."""
+    cost = jax.jit(fn).lower(*args).compile().cost_analysis()
+    return float((cost[0] if isinstance(cost, list) else cost)["flops"])
+
+
+def measure(config: TrainConfig, variant: str, blocks: int, repeats: int) -> dict[str, Any]:
+    config = config.replace(use_smoothing=variant != "td3")
+    setup = trainer.make_setup(config)
+    info = setup.info
+    needed = update_matmuls(config, info.observation_size, info.action_size, variant)
+    useful = flops(needed)
+    state = jax.jit(lambda k: trainer.init(setup, k, make_hyperparams(config, variant)))(
+        jax.random.PRNGKey(0)
+    )
+    state = jax.block_until_ready(state)
+
+    def actor_part(s: trainer.TrainState) -> trainer.TrainState:
+        batch = trainer.sample_batch(setup, s, s.key)
+        return trainer.actor_update(setup, s, batch, jnp.float32(0.2), s.key)[0]
+
+    # XLA's cost analysis counts a loop's body once, so each update is counted on its own.
+    critic_flops = _xla_flops(lambda s: trainer.update_critic(setup, s)[0], state)
+    xla_flops = config.policy_delay * critic_flops + _xla_flops(actor_part, state)
+
+    scanned = jax.jit(
+        lambda s: jax.lax.scan(
+            lambda s, _: (trainer.update_block(setup, s, collect=False)[0], None),
+            s,
+            None,
+            length=blocks,
+        )[0],
+        donate_argnums=0,
+    )
+    update = _common.time_jitted(scanned, (state,), repeats=repeats, next_args=lambda o, _: (o,))
+    update_s = update.median_s / blocks
+
+    chunk = jax.jit(lambda s: trainer.train_chunk(setup, s)[0], donate_argnums=0)
+    state = jax.block_until_ready(jax.jit(lambda k: trainer.init(
+        setup, k, make_hyperparams(config, variant)))(jax.random.PRNGKey(0)))  # fmt: skip
+    training = _common.time_jitted(chunk, (state,), repeats=repeats, next_args=lambda o, _: (o,))
+    step_s = training.median_s / config.eval_every  # per env step = per critic update
+
+    program, args = matmul_program(needed, blocks)
+    limit = _common.time_jitted(program, args, repeats=repeats)
+    limit_rate = useful * blocks / limit.median_s
+
+    update_rate = useful / update_s
+    training_rate = useful / config.policy_delay / step_s
+    return {
+        "variant": variant,
+        "batch_size": config.batch_size,
+        "useful_flops": useful,
+        "xla_flops": int(xla_flops),
+        "limit_gflops": round(limit_rate / 1e9, 2),
+        "update_gflops": round(update_rate / 1e9, 2),
+        "update_fraction": round(update_rate / limit_rate, 3),
+        "training_gflops": round(training_rate / 1e9, 2),
+        "training_fraction": round(training_rate / limit_rate, 3),
+        "update_block_ms": round(update_s * 1e3, 3),
+        "env_step_ms": round(step_s * 1e3, 3),
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--batch-sizes", default="100,256")
+    parser.add_argument("--variants", default=",".join(VARIANTS))
+    parser.add_argument("--blocks", type=int, default=200, help="update blocks per timed call")
+    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--eval-every", type=int, default=1000, help="env steps per chunk")
+    parser.add_argument("--out", default=None)
+    args = parser.parse_args()
+    _common.setup_process(host_devices=1, compilation_cache=False)
+    rows = []
+    for batch_size in (int(b) for b in args.batch_sizes.split(",")):
+        config = TrainConfig(
+            env="pendulum",
+            batch_size=batch_size,
+            warmup_steps=1000,
+            eval_every=args.eval_every,
+            total_steps=1000 + args.eval_every,
+            normalize_obs=False,
+            normalize_reward=False,
+        )
+        for variant in args.variants.split(","):
+            rows.append(measure(config, variant, args.blocks, args.repeats))
+            print(rows[-1], flush=True)
+    _common.emit_json({"benchmark": "roofline", "machine": machine_info(), "rows": rows}, args.out)
+
+
+if __name__ == "__main__":
+    main()
