@@ -8,7 +8,8 @@ Pieces, each one compiled program (`experiment.run`) in `--work/SCALE/PIECE`, re
 their raw `metrics.csv`, `config.json`, `summary.json` and `timing.json` copied to
 `--results/SCALE/highway/PIECE/` as each finishes:
 
-- `overtaking` (Fig. 2, sec. 3 and 5.1): td3 and std3_s_lin on `highway_overtaking`.
+- `overtaking` (Fig. 2, sec. 3 and 5.1): td3 and std3_s_lin on `highway_overtaking_safe`
+  (the overtaking scenario with App. A's safety check; without it TD3 learns to crash).
   Afterwards every seed's final policy drives `--episodes` deterministic episodes (fresh
   process state, `load_policy`): collisions and s̃ per episode, measured on the executed
   action. `fig2.png` is the lateral and speed reference of one episode, TD3 against
@@ -68,7 +69,7 @@ class Piece:
 
 
 PIECES = (
-    Piece("overtaking", "fig2", "highway_overtaking", ("td3", "std3_s_lin")),
+    Piece("overtaking", "fig2", "highway_overtaking_safe", ("td3", "std3_s_lin")),
     Piece("driving_td3", "fig6", "highway_driving", ("td3",)),
     Piece(
         "driving_penalty",
@@ -105,7 +106,7 @@ SCALES = {
         "paper",
         3,
         {
-            "highway_overtaking": dict(total_steps=60 * 600, warmup_steps=6 * 600),
+            "highway_overtaking_safe": dict(total_steps=60 * 600, warmup_steps=6 * 600),
             "highway_driving": dict(total_steps=20 * 5000, warmup_steps=2 * 5000),
         },
     ),
@@ -221,7 +222,7 @@ def write_figures(results: str, scale: str) -> list[str]:
         with open(fig2_path) as f:
             fig2 = json.load(f)
         numbers["fig2"] = fig2
-        env = envs.make("highway_overtaking").unwrapped
+        env = envs.make(PIECES[0].env).unwrapped
         from envs.highway.render import plot_references
 
         traces = fig2["traces"]

@@ -60,6 +60,12 @@ _REGISTRY: dict[str, EnvSpec] = {
         "envs.swingup:make_swingup", 1000, backends=PHYSICS_BACKENDS
     ),
     "highway_overtaking": EnvSpec("envs.highway.scenarios:make_overtaking", 600),
+    # The overtaking scenario with the safety check on (App. A: unsafe actions are mapped to
+    # the nearest safe ones): without it TD3 learns to drive into the lead vehicle, since
+    # every reward is ≤ 0 and a crash ends the episode (results/RESULTS.md).
+    "highway_overtaking_safe": EnvSpec(
+        "envs.highway.scenarios:make_overtaking", 600, (("safety", True),)
+    ),
     "highway_driving": EnvSpec("envs.highway.scenarios:make_driving", 5000),
     **{
         name: EnvSpec(

@@ -46,6 +46,9 @@ _PAPER.update(
     highway_overtaking=dict(
         total_steps=300 * 600, warmup_steps=17 * 600, eval_every=600, eval_episodes=1, f_p1=2 / 3
     ),
+    highway_overtaking_safe=dict(
+        total_steps=300 * 600, warmup_steps=17 * 600, eval_every=600, eval_episodes=1, f_p1=2 / 3
+    ),
     highway_driving=dict(
         total_steps=300 * 5000, warmup_steps=2 * 5000, eval_every=5000, eval_episodes=1, f_p1=1 / 3
     ),

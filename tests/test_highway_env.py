@@ -275,3 +275,12 @@ def test_reward_with_a_traced_smoothness_weight_equals_the_env_built_with_it():
     crashed = make_overtaking().reset(key)
     crashed = crashed.replace(metrics={**crashed.metrics, "collision": jnp.float32(1.0)})
     assert float(plain.reward_with_smoothness_weight(crashed, 0.4)) == -1.0
+
+
+def test_the_safe_overtaking_env_is_overtaking_with_the_safety_check():
+    safe, plain = envs.make("highway_overtaking_safe"), envs.make("highway_overtaking")
+    assert safe.unwrapped.config.safety and not plain.unwrapped.config.safety
+    assert safe.unwrapped.config == plain.unwrapped.config.__class__(
+        **{**plain.unwrapped.config.__dict__, "safety": True}
+    )
+    assert safe.episode_length == plain.episode_length == 600

@@ -75,7 +75,11 @@ def test_unknown_preset_lists_the_valid_ones() -> None:
 
 @pytest.mark.parametrize(
     "env, episode, f_p1",
-    [("highway_overtaking", 600, 2 / 3), ("highway_driving", 5000, 1 / 3)],
+    [
+        ("highway_overtaking", 600, 2 / 3),
+        ("highway_overtaking_safe", 600, 2 / 3),
+        ("highway_driving", 5000, 1 / 3),
+    ],
 )
 def test_highway_paper_preset_is_sections_5_1_and_5_3(env, episode, f_p1) -> None:
     """300 training episodes, one evaluation episode after each, smoothing from f_p1."""
