@@ -1,6 +1,6 @@
 """Training throughput of the jitted trainer: env-steps/s and gradient updates/s.
 
-For td3, std3_s_fix and std3_c_fix at 1, 2 and 4 vmapped seeds on pendulum with the
+For td3, std3_s_fix and std3_c_fix at 1, 2 and 4 vmapped seeds on pendulum (or `--env`) with the
 paper's networks (400×300), batch 100 and buffer 2e5, on one XLA device and without the
 persistent compilation cache (so `compile_s` is a compile). Prints one JSON document.
 
@@ -39,12 +39,13 @@ def measure(config: TrainConfig, variant: str, num_seeds: int, repeats: int) -> 
     )
     elapsed = timing.total_s  # all timed chunks, as the rates are means over them
     env_steps = repeats * config.eval_every * num_seeds
+    ratio = config.updates_per_step / config.num_envs  # critic updates per transition
     return {
         "variant": variant,
         "seeds": num_seeds,
         "env_steps_per_s": round(env_steps / elapsed, 1),
-        "critic_updates_per_s": round(env_steps / elapsed, 1),
-        "actor_updates_per_s": round(env_steps / config.policy_delay / elapsed, 1),
+        "critic_updates_per_s": round(env_steps * ratio / elapsed, 1),
+        "actor_updates_per_s": round(env_steps * ratio / config.policy_delay / elapsed, 1),
         "compile_s": round(timing.compile_s, 2),
     }
 
@@ -55,13 +56,18 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=2)
     parser.add_argument("--seeds", default="1,2,4")
     parser.add_argument("--variants", default="td3,std3_s_fix,std3_c_fix")
+    parser.add_argument("--env", default="pendulum")
+    parser.add_argument("--num-envs", type=int, default=1, help="envs per run (replay ratio)")
+    parser.add_argument("--updates-per-step", type=int, default=1, help="critic updates per step")
     args = parser.parse_args()
     _common.setup_process(host_devices=1, compilation_cache=False)
     config = TrainConfig(
-        env="pendulum",
+        env=args.env,
         total_steps=10_000 + args.steps * (args.repeats + 1),
         warmup_steps=10_000,
         eval_every=args.steps,
+        num_envs=args.num_envs,
+        updates_per_step=args.updates_per_step,
     )
     results = [
         measure(config, variant, int(n), args.repeats)
@@ -77,7 +83,14 @@ def main() -> None:
             )
     report = {
         "machine": machine_info(),
-        "config": {"env": "pendulum", "hidden": [400, 300], "batch": 100, "buffer": 200_000},
+        "config": {
+            "env": args.env,
+            "hidden": [400, 300],
+            "batch": 100,
+            "buffer": 200_000,
+            "num_envs": args.num_envs,
+            "updates_per_step": args.updates_per_step,
+        },
         "results": results,
     }
     _common.emit_json(report, indent=1)
