@@ -41,3 +41,30 @@ def test_readme_python_api_snippet_runs(tmp_path):
         timeout=600,
     )
     assert result.returncode == 0, result.stderr
+
+
+def _python_blocks() -> list[str]:
+    with open(os.path.join(REPO, "README.md")) as f:
+        return re.findall(r"```python\n(.*?)```", f.read(), re.S)
+
+
+def test_every_other_readme_python_block_runs_as_written(tmp_path):
+    """Each block in a fresh process in an empty directory (the files it writes land
+    there); the highway batch of 1024 envs is cut to 8 to keep the test fast."""
+    api = _python_api_snippet()
+    blocks = [b for b in _python_blocks() if b != api]
+    assert len(blocks) >= 2, "the highway blocks"
+    env = {k: v for k, v in os.environ.items() if not k.startswith("JAX_")}
+    for block in blocks:
+        code = block.replace("1024", "8")
+        result = subprocess.run(
+            [sys.executable, "-c", code],
+            capture_output=True,
+            text=True,
+            cwd=tmp_path,
+            env={**env, "PYTHONPATH": REPO, "MPLBACKEND": "Agg"},
+            timeout=600,
+        )
+        assert result.returncode == 0, f"{block}\n{result.stderr[-3000:]}"
+    for name in ("frame.png", "episode.gif", "fig2.png"):
+        assert (tmp_path / name).stat().st_size > 0, name

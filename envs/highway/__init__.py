@@ -1,4 +1,4 @@
-"""A vectorised pure-JAX highway simulator (paper Appendix A; spec in docs/HIGHWAY.md).
+"""A vectorised pure-JAX highway simulator (paper Appendix A; spec in docs/highway.md).
 
 Modules, one per concern: `road` (geometry, Frenet ↔ global), `vehicle` (kinematic bicycle
 model, RK4, low-level controllers), `traffic` (IDM, MOBIL, rule-based, neighbour search),

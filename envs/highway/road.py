@@ -1,6 +1,6 @@
 """Road geometry: a static table of straight and circular-arc segments, Frenet ↔ global.
 
-Coordinates are Frenet (s, d) along a reference line, d positive to the left (HIGHWAY.md).
+Coordinates are Frenet (s, d) along a reference line, d positive to the left (docs/highway.md).
 The reference line is the centre of lane 0 (the rightmost lane), so lane k has its centre at
 d = k·w. A road is a static segment table (type, start s, length, curvature κ, start pose);
 it is captured as constants by the jitted kernels, never traced.
@@ -314,7 +314,7 @@ def lane_center(road: Road, lane: jax.Array) -> jax.Array:
 def lane_occupancy(road: Road, d: jax.Array, vehicle_width: float) -> jax.Array:
     """[..., n_lanes] bool: the lanes a vehicle body [d − W/2, d + W/2] overlaps.
 
-    A vehicle mid-change is therefore counted in both lanes (HIGHWAY.md, Neighbours).
+    A vehicle mid-change is therefore counted in both lanes (docs/highway.md, Traffic).
     """
     centres = jnp.arange(road.n_lanes, dtype=jnp.float32) * road.lane_width
     reach = 0.5 * (road.lane_width + vehicle_width)

@@ -14,7 +14,7 @@ carries the scalar reward terms r_F, r_V, r_C, r_R, r_S, `performance` (the rewa
 r_S, the paper's sec. 5.3 metric), `collision`, `offroad`, `speed` and `lane_changes` (the
 number of traffic vehicles that started a lane change this step).
 
-Choices where HIGHWAY.md is silent (highway-env's conventions unless said otherwise):
+Choices where docs/highway.md is silent (highway-env's conventions unless said otherwise):
 - Collision: the agent's and another vehicle's bodies overlap as boxes aligned with the road
   (|Δs| < L and |Δd| < W), which ignores the small heading errors; highway-env intersects
   rotated rectangles. Traffic–traffic contacts are not simulated (the traffic models avoid

@@ -3,7 +3,7 @@
 Vehicles live in N fixed slots with an `active` mask. Neighbours come from a signed periodic
 gap Δs_ij = s_j − s_i and a lane-occupancy mask (a vehicle counts in every lane its body
 overlaps), reduced with a masked min/max over j of packed (Δs, j) keys: O(N²·K) per env,
-which is the cheap route below ~64 vehicles (HIGHWAY.md). "No vehicle" is a gap of ±BIG.
+which is the cheap route below ~64 vehicles (docs/highway.md). "No vehicle" is a gap of ±BIG.
 
 Kernels are written for one vehicle `i` and `vmap`ped over the slots.
 """
@@ -49,7 +49,7 @@ class IDMParams:
 
 @dataclasses.dataclass(frozen=True)
 class IDMConfig:
-    """IDM defaults (HIGHWAY.md); v0 is each vehicle's own desired speed."""
+    """IDM defaults (docs/highway.md); v0 is each vehicle's own desired speed."""
 
     time_headway: float = 1.5
     min_gap: float = 2.0

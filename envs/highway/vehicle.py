@@ -2,7 +2,7 @@
 
 Every kernel here is written for one vehicle (scalar inputs) and is `vmap`ped over the
 vehicle slots by the caller. The controllers follow highway-env's `vehicle/controller.py`
-with the time constants of HIGHWAY.md.
+with the time constants of docs/highway.md.
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ from envs.highway.road import wrap_angle
 
 @dataclasses.dataclass(frozen=True)
 class VehicleConfig:
-    """Vehicle geometry, integration and low-level controller constants (HIGHWAY.md).
+    """Vehicle geometry, integration and low-level controller constants (docs/highway.md).
 
     Attributes:
       length, width: body size (m); every vehicle has the same body.
