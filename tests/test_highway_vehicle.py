@@ -1,4 +1,4 @@
-"""Bicycle model, RK4 and low-level controllers against closed-form oracles (HIGHWAY.md)."""
+"""Bicycle model, RK4 and low-level controllers against closed-form oracles (docs/highway.md)."""
 
 from __future__ import annotations
 
@@ -48,7 +48,7 @@ def _integrate(state: VehicleState, accel: float, delta: float, dt: float, n: in
 
 
 def _circle(p0, psi0, v0, accel, delta, t):
-    """Closed-form constant-steering motion of the centre of gravity (HIGHWAY.md oracle)."""
+    """Closed-form constant-steering motion of the centre of gravity (docs/highway.md oracle)."""
     beta = math.atan(CFG.l_r / (CFG.l_f + CFG.l_r) * math.tan(delta))
     radius = CFG.l_r / math.sin(beta)
     theta0 = psi0 + beta
