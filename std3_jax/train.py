@@ -33,11 +33,30 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"error: {message} (see --help)\n")
 
 
+def _choices_epilog() -> str:
+    """The envs and variants the CLI accepts, for --help."""
+    import textwrap
+
+    from envs import registered_names
+    from std3_jax.variants import VARIANTS
+
+    def wrap(text: str) -> str:
+        return textwrap.fill(text, 92, initial_indent="  ", subsequent_indent="    ")
+
+    envs_line = wrap(", ".join(registered_names()))
+    variant_lines = "\n".join(
+        f"  {v.name:20s} R_smooth {v.regularizer}, λ_s schedule {v.schedule}"
+        + (", reward penalty w_S" if v.reward_penalty else "")
+        for v in VARIANTS.values()
+    )
+    return f"environments (--env):\n{envs_line}\n\nvariants (--variant):\n{variant_lines}\n\n"
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(
         prog="python -m std3_jax.train",
         description="Train TD3 / smoothed TD3 variants × seeds in one compiled program.",
-        epilog=EPILOG,
+        epilog=_choices_epilog() + EPILOG,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     parser.add_argument("--env", default=None, help=f"environment name (default {DEFAULT_ENV})")
@@ -55,9 +74,23 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument(
         "--seeds", default=None, help=f"seeds per variant (default {DEFAULT_SEEDS})"
     )
-    parser.add_argument("--total-steps", default=None, help="env steps per run, warm-up included")
-    parser.add_argument("--eval-every", default=None, help="env steps between evaluations")
-    parser.add_argument("--preset", default=None, choices=("paper", "quick"), help="default quick")
+    parser.add_argument(
+        "--total-steps",
+        default=None,
+        help="env steps per run, warm-up included (default: the preset's; quick pendulum 25000)",
+    )
+    parser.add_argument(
+        "--eval-every",
+        default=None,
+        help="env steps between evaluations (default: the preset's; quick pendulum 500)",
+    )
+    parser.add_argument(
+        "--preset",
+        default=None,
+        choices=("paper", "quick"),
+        help="the env's budget and hyperparameters: paper (the paper's Tables 1, 3, 4) or "
+        "quick (a measured CPU budget; the default)",
+    )
     parser.add_argument("--out", default=None, help="run directory (default runs/ENV)")
     parser.add_argument("--overwrite", action="store_true", help="replace the run already in --out")
     parser.add_argument(
@@ -68,7 +101,8 @@ def build_parser() -> argparse.ArgumentParser:
         action="append",
         default=[],
         metavar="KEY=VALUE",
-        help="override any TrainConfig field (repeatable)",
+        help="override any TrainConfig field (repeatable), e.g. --set fix_weight=0.5 --set "
+        "actor_hidden=64,64; a wrong key lists the valid ones",
     )
     parser.add_argument(
         "--sweep",

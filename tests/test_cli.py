@@ -228,3 +228,16 @@ def test_the_flags_of_a_new_run_reach_its_config():
     assert (config.total_steps, config.eval_every, config.fix_weight) == (60_000, 10_000, 0.7)
     assert config.actor_hidden == (64, 64)
     assert (variants, seeds, out) == ("std3_s_adapt", 2, "runs/mountain_car_continuous")
+
+
+def test_help_lists_every_env_and_variant_and_the_defaults(capsys):
+    import envs
+    from std3_jax.variants import VARIANTS
+
+    assert train.main(["--help"]) == 0
+    text = capsys.readouterr().out
+    flat = " ".join(text.split())  # argparse wraps
+    for name in (*envs.registered_names(), *VARIANTS):
+        assert f" {name}" in flat, name
+    assert "default pendulum" in flat and "default td3,std3_c_lin" in flat
+    assert "--preset {paper,quick} the env's budget" in flat
