@@ -10,6 +10,7 @@ TensorBoard or a notebook plot. A signal only sets a flag the loop reads between
 from __future__ import annotations
 
 import dataclasses
+import json
 import os
 import time
 from collections.abc import Callable, Sequence
@@ -34,7 +35,7 @@ from std3_jax.loop import (
     train_loop,
     unpad_runs,
 )
-from std3_jax.machine import machine_info
+from std3_jax.machine import library_versions, machine_info
 from std3_jax.rundir import METRIC_COLUMNS, CheckpointStore, RunDir, RunSpec, read_metrics
 from std3_jax.trainer import TrainSetup, TrainState, init, make_setup, train_round
 from std3_jax.variants import Variant, make_hyperparams, parse_variants
@@ -365,6 +366,19 @@ def _run(
             run_dir.write_spec(spec)
         store = run_dir.checkpoints()
 
+    def log_line(message: str) -> None:  # to the caller and to run.log
+        log(message)
+        run_dir.append_log(message)
+
+    layout = prepared.layout
+    run_dir.append_log(
+        f"{f'resume after chunk {first_chunk}' if prepared.resume else 'start'}: "
+        f"{num_runs} runs ({', '.join(spec.labels)} × seeds {list(spec.seeds)}), fingerprint "
+        f"{spec.fingerprint()}, {len(layout.devices)} of {len(prepared.devices)} devices "
+        f"({', '.join(str(d) for d in layout.devices)}), {layout.num_padded} runs on the run "
+        f"axis{' (exact)' if spec.exact else ''}"
+    )
+    run_dir.append_log(f"versions: {json.dumps(library_versions())}")
     t0 = time.time()
     close_bar = None
     try:
@@ -373,9 +387,9 @@ def _run(
         if stop.requested:
             raise _stopped(stop, run_dir, store, spec)
         if state is None:
-            log(f"warm-up: {config.warmup_steps} random steps × {num_runs} runs …")
+            log_line(f"warm-up: {config.warmup_steps} random steps × {num_runs} runs …")
             state = wait(lambda: jax.block_until_ready(vmapped_init(keys, hparams)))
-        log("compiling the training program …")
+        log_line("compiling the training program …")
         t_compile = time.time()
         jitted_round = jax.jit(
             jax.vmap(lambda s: train_round(setup, s)),
@@ -385,7 +399,7 @@ def _run(
         )
         round_fn = wait(lambda: jitted_round.lower(state).compile())
         compile_s = time.time() - t_compile
-        log(f"compiled in {compile_s:.1f} s")
+        log_line(f"compiled in {compile_s:.1f} s")
         stop.exit_message = None
         hooks: list[Hook] = [
             check_finite_hook(spec),
@@ -417,6 +431,10 @@ def _run(
         "devices": len(prepared.layout.devices),
         "padded_runs": prepared.num_padded,
     }
+    run_dir.append_log(
+        f"trained chunks {first_chunk + 1}-{chunk} of {config.num_chunks} in {train_s:.1f} s "
+        f"({timing['env_steps_per_s']} env-steps/s over the runs); wall {elapsed:.1f} s"
+    )
     if chunk < config.num_chunks:  # max_chunks: a resumable partial run
         return {"chunks_done": chunk, "wall_time_s": elapsed, "timing": timing}
     with stop.critical():

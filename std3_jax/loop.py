@@ -111,27 +111,39 @@ def checkpoint_hook(store: CheckpointStore, spec: RunSpec) -> Hook:
 
 
 def progress_hook(spec: RunSpec, first_chunk: int) -> tuple[Hook, Callable[[], None]]:
-    """A tqdm bar over the rounds with each variant's mean return; (hook, close)."""
+    """A tqdm bar over training in env steps summed over the runs (so its rate is the
+    env-steps/s of the whole program and its ETA the time left), with each variant's latest
+    mean return R and roughness ρ̃; (hook, close)."""
     from tqdm.auto import tqdm
 
+    config = spec.config
     bar = tqdm(
-        total=spec.config.num_chunks,
+        total=config.num_chunks,
         initial=first_chunk,
-        desc=f"{spec.config.env} × {len(spec.runs)} runs",
-        unit="chunk",
+        desc=f"{config.env} × {len(spec.runs)} runs",
+        unit="env-step",
+        unit_scale=len(spec.runs) * config.eval_every,
     )
 
-    swept = sweep.keys(spec.sweep)
-
     def hook(report: RoundReport) -> None:
-        returns: dict[str, list[float]] = {name: [] for name in spec.labels}
-        for row in report.rows:
-            returns[sweep.row_label(row, swept)].append(row["eval_return"])
-        means = {name: np.mean(values) for name, values in returns.items()}
-        bar.set_postfix({k: f"{x:.0f}" for k, x in means.items()})
+        bar.set_postfix_str(progress_postfix(spec, report.rows), refresh=False)
         bar.update(1)
 
     return hook, bar.close
+
+
+def progress_postfix(spec: RunSpec, rows: Sequence[dict[str, Any]]) -> str:
+    """'td3 R -120 ρ 0.37 | std3_c_lin R -117 ρ 0.0018': each label's mean over its seeds."""
+    swept = sweep.keys(spec.sweep)
+    by_label: dict[str, list[dict[str, Any]]] = {name: [] for name in spec.labels}
+    for row in rows:
+        by_label[sweep.row_label(row, swept)].append(row)
+    parts = []
+    for name, mine in by_label.items():
+        ret = np.mean([r["eval_return"] for r in mine])
+        rough = np.mean([r["eval_roughness"] for r in mine])
+        parts.append(f"{name} R {ret:.0f} ρ {rough:.2g}")
+    return " | ".join(parts)
 
 
 def train_loop(

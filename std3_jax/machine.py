@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib.metadata
 import os
 import platform
 from typing import Any
@@ -19,6 +20,20 @@ def cpu_model() -> str:
     except OSError:
         pass
     return platform.processor() or platform.machine()
+
+
+LIBRARIES = ("std3-jax", "jax", "jaxlib", "flax", "optax", "brax", "chex", "orbax-checkpoint")
+
+
+def library_versions() -> dict[str, str | None]:
+    """The installed versions of std3-jax and the libraries it trains with."""
+    versions: dict[str, str | None] = {}
+    for name in LIBRARIES:
+        try:
+            versions[name] = importlib.metadata.version(name)
+        except importlib.metadata.PackageNotFoundError:
+            versions[name] = None
+    return versions
 
 
 def machine_info() -> dict[str, Any]:

@@ -7,16 +7,19 @@
     DIR/checkpoints/N/       TrainState after N chunks + its RunSpec fingerprint (orbax)
     DIR/corrupt_checkpoints/ unreadable checkpoints, moved out of the way on resume
     DIR/*.png                plots
+    DIR/run.log              each session: versions, devices, layout, compile and train times
 
 Arrays are saved as host numpy arrays with the padding runs removed, so they carry no device
 placement: any process, with any device count, reads them back and places them itself.
-Every small file is written atomically (a temporary file, then a rename).
+Every small file is written atomically (a temporary file, then a rename); run.log is
+appended to.
 """
 
 from __future__ import annotations
 
 import csv
 import dataclasses
+import datetime
 import functools
 import hashlib
 import io
@@ -51,12 +54,13 @@ FINGERPRINT_DEFAULTS = {"num_envs": 1, "updates_per_step": 1}
 CONFIG_FILE = "config.json"
 METRICS_FILE = "metrics.csv"
 SUMMARY_FILE = "summary.json"
+LOG_FILE = "run.log"
 POLICY_DIR = "policy"
 CHECKPOINT_DIR = "checkpoints"
 CORRUPT_DIR = "corrupt_checkpoints"
 PLOT_FILES = ("learning_curves.png", "roughness.png", "smoothing_weight.png", "actions.png")
 RUN_FILES = (CONFIG_FILE, METRICS_FILE, SUMMARY_FILE, POLICY_DIR, CHECKPOINT_DIR, CORRUPT_DIR)
-RUN_FILES += PLOT_FILES
+RUN_FILES += PLOT_FILES + (LOG_FILE,)
 
 METRIC_COLUMNS = (
     "step",
@@ -358,6 +362,12 @@ class RunDir:
         writer.writeheader()
         writer.writerows(rows)
         write_atomic(self.file(METRICS_FILE), buffer.getvalue())
+
+    def append_log(self, line: str) -> None:
+        """Add a timestamped line to run.log (what ran where, when, and how long it took)."""
+        stamp = datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds")
+        with open(self.file(LOG_FILE), "a") as f:
+            f.write(f"{stamp} {line}\n")
 
     def write_summary(self, summary: dict[str, Any]) -> None:
         write_atomic(self.file(SUMMARY_FILE), json.dumps(summary, indent=2) + "\n")

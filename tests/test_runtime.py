@@ -52,3 +52,20 @@ def test_a_single_run_trains_on_one_device_unpadded_and_resumes_bit_for_bit(tmp_
     assert experiment.read_metrics(out + "/metrics.csv") == experiment.read_metrics(
         full + "/metrics.csv"
     )
+
+
+def test_run_log_and_progress_bar_say_what_ran_where_and_how_fast(tmp_path, capsys):
+    import jax as jax_
+
+    out = str(tmp_path / "logged")
+    experiment.run(TINY, "td3,std3_c_fix", 1, out, progress=True, make_plots=False, max_chunks=1)
+    experiment.run(resume=True, out_dir=out, progress=True, make_plots=False)
+    with open(RunDir(out).file("run.log")) as f:
+        log = f.read()
+    assert log.count('versions: {"std3-jax"') == 2 and f'"jax": "{jax_.__version__}"' in log
+    assert "start: 2 runs (td3, std3_c_fix × seeds [0])" in log
+    assert "2 of 2 devices" in log and "resume after chunk 1" in log
+    assert log.count("compiled in") == 2
+    assert "trained chunks 1-1 of 2" in log and "trained chunks 2-2 of 2" in log
+    bar = capsys.readouterr().err
+    assert "env-step/s" in bar and "td3 R " in bar and "std3_c_fix R " in bar and " ρ " in bar
