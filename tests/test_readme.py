@@ -53,8 +53,14 @@ def test_every_other_readme_python_block_runs_as_written(tmp_path):
     there); the highway batch of 1024 envs is cut to 8 to keep the test fast."""
     api = _python_api_snippet()
     blocks = [b for b in _python_blocks() if b != api]
-    assert len(blocks) >= 2, "the highway blocks"
+    assert len(blocks) >= 3, "the gymnasium and highway blocks"
+    # The run directory the gymnasium block opens, at a tiny budget.
+    tiny = dict(batch_size=16, buffer_size=600, actor_hidden=(8,), critic_hidden=(8,))
+    config = TrainConfig(total_steps=600, warmup_steps=500, eval_every=100, **tiny)
+    run = str(tmp_path / "runs" / "pendulum")
+    experiment.run(config, "td3,std3_c_lin", 1, run, progress=False, make_plots=False)
     env = {k: v for k, v in os.environ.items() if not k.startswith("JAX_")}
+    outputs = []
     for block in blocks:
         code = block.replace("1024", "8")
         result = subprocess.run(
@@ -66,5 +72,7 @@ def test_every_other_readme_python_block_runs_as_written(tmp_path):
             timeout=600,
         )
         assert result.returncode == 0, f"{block}\n{result.stderr[-3000:]}"
+        outputs.append(result.stdout)
+    assert any("gymnasium Pendulum-v1 return" in out for out in outputs)
     for name in ("frame.png", "episode.gif", "fig2.png"):
         assert (tmp_path / name).stat().st_size > 0, name
