@@ -32,6 +32,7 @@ from std3_jax.loop import (
     csv_hook,
     pad_runs,
     progress_hook,
+    tensorboard_hook,
     train_loop,
     unpad_runs,
 )
@@ -252,6 +253,7 @@ def run(
     log: Callable[[str], None] | None = None,
     sweep: sweep_lib.SweepLike = None,
     exact: bool = False,
+    tensorboard: str | None = None,
 ) -> dict[str, Any]:
     """Train all runs of `variants` × sweep points × `seeds` in one compiled program; write
     `out_dir`.
@@ -278,6 +280,8 @@ def run(
       exact: pad the run axis to ≥ 2 runs per device, so that each run equals itself in any
         larger set bit for bit; a run alone then costs as much as two per device (ignored
         with `resume`: the directory's layout is kept).
+
+      tensorboard: also write TensorBoard scalars here (`loop.tensorboard_hook`).
 
     Returns:
       The summary dict (also written to summary.json).
@@ -313,6 +317,7 @@ def run(
             max_chunks,
             hooks,
             log or (lambda message: None),
+            tensorboard,
         )
 
 
@@ -326,6 +331,7 @@ def _run(
     max_chunks: int | None,
     extra_hooks: Sequence[Hook],
     log: Callable[[str], None],
+    tensorboard: str | None = None,
 ) -> dict[str, Any]:
     run_dir, spec, setup = prepared.run_dir, prepared.spec, prepared.setup
     config = spec.config
@@ -380,7 +386,7 @@ def _run(
     )
     run_dir.append_log(f"versions: {json.dumps(library_versions())}")
     t0 = time.time()
-    close_bar = None
+    close_bar = close_board = None
     try:
         # Nothing in flight is worth finishing until training starts: exit at once.
         stop.exit_message = _saved_message(run_dir, store, spec)
@@ -409,6 +415,9 @@ def _run(
         if progress:
             bar_hook, close_bar = progress_hook(spec, first_chunk)
             hooks.append(bar_hook)
+        if tensorboard is not None:
+            board_hook, close_board = tensorboard_hook(tensorboard, spec)
+            hooks.append(board_hook)
         hooks.extend(extra_hooks)
         last_chunk = config.num_chunks if max_chunks is None else min(max_chunks, config.num_chunks)
         t_train = time.time()
@@ -419,6 +428,8 @@ def _run(
     finally:
         if close_bar is not None:
             close_bar()
+        if close_board is not None:
+            close_board()
         store.close()
     elapsed = time.time() - t0
     timing = {

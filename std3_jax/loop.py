@@ -146,6 +146,47 @@ def progress_postfix(spec: RunSpec, rows: Sequence[dict[str, Any]]) -> str:
     return " | ".join(parts)
 
 
+TENSORBOARD_SCALARS = (
+    "eval_return",
+    "eval_reward_per_step",
+    "eval_roughness",
+    "eval_smoothness",
+    "eval_fft_smoothness",
+    "smoothing_weight",
+    "critic_loss",
+    "actor_loss",
+)
+
+
+def tensorboard_hook(log_dir: str, spec: RunSpec) -> tuple[Hook, Callable[[], None]]:
+    """TensorBoard scalars of every metrics.csv column, one event directory per run
+    (`log_dir/LABEL/seed_S`), so TensorBoard overlays the runs in one chart per metric;
+    written with tensorboardX (a dependency of brax); (hook, close)."""
+    import os
+
+    from tensorboardX import SummaryWriter
+
+    swept = sweep.keys(spec.sweep)
+    writers = {
+        (name, seed): SummaryWriter(os.path.join(log_dir, name, f"seed_{seed}"))
+        for name, seed in spec.runs
+    }
+
+    def hook(report: RoundReport) -> None:
+        for row in report.rows:
+            writer = writers[(sweep.row_label(row, swept), row["seed"])]
+            for key in TENSORBOARD_SCALARS:
+                writer.add_scalar(key, row[key], report.step)
+        for writer in writers.values():
+            writer.flush()
+
+    def close() -> None:
+        for writer in writers.values():
+            writer.close()
+
+    return hook, close
+
+
 def train_loop(
     round_fn: Callable[[TrainState], tuple[TrainState, RoundMetrics]],
     state: TrainState,

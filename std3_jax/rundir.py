@@ -7,6 +7,7 @@
     DIR/checkpoints/N/       TrainState after N chunks + its RunSpec fingerprint (orbax)
     DIR/corrupt_checkpoints/ unreadable checkpoints, moved out of the way on resume
     DIR/*.png                plots
+    DIR/tensorboard/         with --tensorboard: TensorBoard scalars per variant and seed
     DIR/run.log              each session: versions, devices, layout, compile and train times
 
 Arrays are saved as host numpy arrays with the padding runs removed, so they carry no device
@@ -60,7 +61,7 @@ CHECKPOINT_DIR = "checkpoints"
 CORRUPT_DIR = "corrupt_checkpoints"
 PLOT_FILES = ("learning_curves.png", "roughness.png", "smoothing_weight.png", "actions.png")
 RUN_FILES = (CONFIG_FILE, METRICS_FILE, SUMMARY_FILE, POLICY_DIR, CHECKPOINT_DIR, CORRUPT_DIR)
-RUN_FILES += PLOT_FILES + (LOG_FILE,)
+RUN_FILES += PLOT_FILES + (LOG_FILE, "tensorboard")
 
 METRIC_COLUMNS = (
     "step",

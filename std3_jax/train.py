@@ -7,6 +7,7 @@ each, the `quick` preset) in one vmapped program and prints a paper-style table.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 
@@ -129,6 +130,12 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="pad the run axis to >= 2 runs per device so that every run equals itself in any "
         "larger set bit for bit (a run alone then costs 2 runs per device)",
+    )
+    parser.add_argument(
+        "--tensorboard",
+        action="store_true",
+        help="also write TensorBoard scalars to DIR/tensorboard, one run per variant and seed "
+        "(tensorboard --logdir DIR/tensorboard)",
     )
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     return parser
@@ -287,6 +294,9 @@ def _main(args: argparse.Namespace) -> int:
             log=log,
             summary_best=best,
             summary_last_fraction=last,
+            tensorboard=(
+                os.path.join(prepared.run_dir.path, "tensorboard") if args.tensorboard else None
+            ),
         )
     except experiment.Interrupted as err:
         print(f"\n{err}", file=sys.stderr)
