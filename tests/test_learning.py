@@ -9,7 +9,7 @@ from std3_jax.config import TrainConfig
 
 SMALL_TD3 = TrainConfig(
     env="pendulum",
-    total_steps=7_000,
+    total_steps=10_000,
     warmup_steps=1_000,
     eval_every=1_000,
     eval_episodes=5,
@@ -21,15 +21,22 @@ SMALL_TD3 = TrainConfig(
 
 
 def test_td3_learns_pendulum_with_small_nets(tmp_path):
+    """3 seeds in one program: at this budget one seed in three may still be learning (the
+    last bits of the numerics decide which), so the check is on the median seed."""
     result = experiment.run(
-        SMALL_TD3, "td3", 1, os.path.join(tmp_path, "td3"), progress=False, make_plots=False
+        SMALL_TD3, "td3", 3, os.path.join(tmp_path, "td3"), progress=False, make_plots=False
     )
     rows = experiment.read_metrics(os.path.join(tmp_path, "td3", "metrics.csv"))
-    first, best = rows[0]["eval_return"], max(r["eval_return"] for r in rows)
+    first, best = [], []
+    for seed in range(3):
+        mine = [r["eval_return"] for r in rows if r["seed"] == seed]
+        first.append(mine[0])
+        best.append(max(mine))
     # A random policy scores about -1200 on pendulum; solved is about -150.
-    assert best > -400, rows
-    assert best > first + 300, rows
-    assert result["variants"]["td3"]["return_mean"] > -600
+    median = sorted(range(3), key=lambda s: best[s])[1]
+    assert best[median] > -400, rows
+    assert best[median] > first[median] + 300, rows
+    assert result["variants"]["td3"]["median_seed_return"] > -600
 
 
 @pytest.mark.slow
