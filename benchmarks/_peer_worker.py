@@ -1,0 +1,155 @@
+"""One peer's TD3 run on Pendulum-v1, in the peers' own venv (benchmarks/.venv-peers, see
+peers.py); prints one JSON line. Imports nothing from std3-jax.
+
+    benchmarks/.venv-peers/bin/python benchmarks/_peer_worker.py rejax --seeds 4
+
+The setup of `benchmarks/peers.py`: 400×300 networks, batch 100, buffer 2e5, 1 000 random
+warm-up steps inside `--total-steps`, γ = 0.98, τ = 0.005, Gaussian exploration σ = 0.1 and
+target noise 0.2 (clip 0.5) in [−1, 1] action units, policy delay 2, Adam 1e-3, no
+normalisation, one update per env step.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+
+WARMUP = 1000
+STEADY_FROM = 2000  # sbx/SB3: the steady rate is timed from this step on (after compiles)
+
+
+def rejax_run(seeds: int, total_steps: int) -> dict:
+    import flax.linen as nn
+    import jax
+    import numpy as np
+    from rejax import TD3 as RejaxTD3
+    from rejax.networks import DeterministicPolicy, QNetwork
+
+    class TD3(RejaxTD3):
+        """rejax 0.1.3 hard-codes 64×64 networks in `create_agent`; the same agent with the
+        benchmark's 400×300 ReLU networks."""
+
+        @classmethod
+        def create_agent(cls, config, env, env_params):
+            config.pop("actor_kwargs", None), config.pop("critic_kwargs", None)
+            space = env.action_space(env_params)
+            actor = DeterministicPolicy(
+                int(np.prod(space.shape)),
+                (space.low, space.high),
+                hidden_layer_sizes=(400, 300),
+                activation=nn.relu,
+            )
+            critic = QNetwork(hidden_layer_sizes=(400, 300), activation=nn.relu)
+            return {"actor": actor, "critic": critic}
+
+    start = time.perf_counter()
+    algo = TD3.create(
+        env="Pendulum-v1",
+        num_envs=1,
+        buffer_size=200_000,
+        fill_buffer=WARMUP,
+        batch_size=100,
+        learning_rate=1e-3,
+        num_epochs=1,
+        total_timesteps=total_steps,
+        eval_freq=total_steps,
+        gamma=0.98,
+        polyak=0.995,
+        policy_delay=2,
+        exploration_noise=0.1,
+        target_noise=0.2,
+        target_noise_clip=0.5,
+        normalize_observations=False,
+    )
+    keys = jax.random.split(jax.random.PRNGKey(0), seeds)
+    train = jax.jit(jax.vmap(TD3.train, in_axes=(None, 0)))
+    compiled = train.lower(algo, keys).compile()
+    compiled_at = time.perf_counter()
+    _, (lengths, returns) = jax.block_until_ready(compiled(algo, keys))
+    end = time.perf_counter()
+    final = np.asarray(returns)[:, -1].mean(axis=-1)  # the last evaluation, per seed
+    return {
+        "wall_s": end - start,
+        "compile_s": compiled_at - start,
+        "steady_env_steps_per_s": seeds * total_steps / (end - compiled_at),
+        "final_return": [round(float(r), 1) for r in final],
+    }
+
+
+def sb3_like_run(library: str, total_steps: int) -> dict:
+    import gymnasium as gym
+    import numpy as np
+    from stable_baselines3.common.callbacks import BaseCallback
+    from stable_baselines3.common.evaluation import evaluate_policy
+    from stable_baselines3.common.noise import NormalActionNoise
+
+    if library == "sbx":
+        from sbx import TD3
+    else:
+        import torch
+        from stable_baselines3 import TD3
+
+        # One thread, as one std3-jax run uses one core: torch's default of one thread per
+        # core fights over the cores at these small matrix sizes.
+        torch.set_num_threads(1)
+
+    class Clock(BaseCallback):
+        steady_start = None
+
+        def _on_step(self) -> bool:
+            if self.num_timesteps == STEADY_FROM:
+                self.steady_start = time.perf_counter()
+            return True
+
+    start = time.perf_counter()
+    env = gym.make("Pendulum-v1")
+    model = TD3(
+        "MlpPolicy",
+        env,
+        learning_rate=1e-3,
+        buffer_size=200_000,
+        learning_starts=WARMUP,
+        batch_size=100,
+        tau=0.005,
+        gamma=0.98,
+        train_freq=1,
+        gradient_steps=1,
+        policy_delay=2,
+        target_policy_noise=0.2,
+        target_noise_clip=0.5,
+        action_noise=NormalActionNoise(np.zeros(1), 0.1 * np.ones(1)),
+        policy_kwargs={"net_arch": [400, 300]},
+        seed=0,
+        device="cpu",
+    )
+    clock = Clock()
+    model.learn(total_steps, callback=clock)
+    end = time.perf_counter()
+    mean, _ = evaluate_policy(model, env, n_eval_episodes=5, deterministic=True)
+    return {
+        "wall_s": end - start,
+        "compile_s": None,
+        "steady_env_steps_per_s": (total_steps - STEADY_FROM) / (end - clock.steady_start),
+        "final_return": [round(float(mean), 1)],
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("peer", choices=("rejax", "sbx", "sb3"))
+    parser.add_argument("--seeds", type=int, default=1)
+    parser.add_argument("--total-steps", type=int, default=21_000)
+    args = parser.parse_args()
+    if args.peer == "rejax":
+        result = rejax_run(args.seeds, args.total_steps)
+    else:
+        if args.seeds != 1:
+            parser.error(f"{args.peer} trains one seed per process")
+        result = sb3_like_run(args.peer, args.total_steps)
+    result = {k: round(v, 2) if isinstance(v, float) else v for k, v in result.items()}
+    print(json.dumps({"peer": args.peer, "seeds": args.seeds, **result}), flush=True)
+
+
+if __name__ == "__main__":
+    main()

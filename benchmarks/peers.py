@@ -1,0 +1,123 @@
+"""std3-jax beside its peers, in one run on one machine: rejax, sbx and Stable-Baselines3.
+
+The setup (issue "Performance and scale"): Pendulum, 400×300 networks, batch 100, buffer
+2e5, 1 000 random warm-up steps, no normalisation, 21 000 env steps per run, each run a
+fresh process. The peers run in their own venv, `benchmarks/.venv-peers`, which this script
+creates from `benchmarks/requirements-peers.txt` if it is missing (torch first, so that pip
+picks its CPU build). Ours runs through the CLI (`single_run.measure`: td3 and
+std3_c_fix). Printed per row: the wall time of the process's training (compile included),
+the steady env-steps/s, and each run's final return, so that nobody compares a run that
+does not learn; then our ratio to each peer, and the scaling of vmapped seeds (1, 2, 4, 8)
+for us and for rejax.
+
+    python -m benchmarks.peers [--seeds 1,2,4,8] [--out benchmarks/results_peers.json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+from typing import Any
+
+from std3_jax.machine import machine_info
+
+if __package__:
+    from benchmarks import _common, single_run
+else:  # `python benchmarks/peers.py`: this folder is sys.path[0]
+    import _common
+    import single_run
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+PEERS_VENV = os.path.join(HERE, ".venv-peers")
+PEERS_PYTHON = os.path.join(PEERS_VENV, "bin", "python")
+
+
+def ensure_peers_venv() -> None:
+    """Create benchmarks/.venv-peers with the pinned peers if it does not exist."""
+    if os.path.exists(PEERS_PYTHON):
+        return
+    subprocess.run([sys.executable, "-m", "venv", PEERS_VENV], check=True)
+    pip = [PEERS_PYTHON, "-m", "pip", "install", "-q"]
+    subprocess.run([*pip, "torch==2.13.0"], check=True)
+    subprocess.run([*pip, "-r", os.path.join(HERE, "requirements-peers.txt")], check=True)
+
+
+def peer(name: str, seeds: int, total_steps: int) -> dict[str, Any]:
+    """One peer run in a fresh process of the peers' venv."""
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("JAX_", "XLA_"))}
+    command = [PEERS_PYTHON, os.path.join(HERE, "_peer_worker.py"), name, "--seeds", str(seeds)]
+    result = subprocess.run(
+        [*command, "--total-steps", str(total_steps)], capture_output=True, text=True, env=env
+    )
+    if result.returncode != 0:
+        raise RuntimeError(f"{name} failed:\n{result.stderr[-3000:]}")
+    return json.loads(result.stdout.strip().splitlines()[-1])
+
+
+def ours(variant: str, seeds: int, total_steps: int) -> dict[str, Any]:
+    """Our CLI, default layout, with the same setup."""
+    row = single_run.measure("default", variant, seeds, total_steps, 5_000)
+    return {
+        "peer": f"std3-jax {variant}",
+        "seeds": seeds,
+        "wall_s": row["process_wall_s"],
+        "compile_s": row["compile_s"],
+        "steady_env_steps_per_s": row["env_steps_per_s"],
+        "final_return": row["final_return"],
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--total-steps", type=int, default=21_000)
+    parser.add_argument("--seeds", default="1,2,4,8", help="vmapped seeds for the scaling rows")
+    parser.add_argument("--out", default=None)
+    args = parser.parse_args()
+    ensure_peers_venv()
+    steps = args.total_steps
+    rows: list[dict[str, Any]] = []
+
+    def add(row: dict[str, Any]) -> None:
+        print(json.dumps(row), file=sys.stderr, flush=True)
+        rows.append(row)
+
+    for name in ("rejax", "sbx", "sb3"):
+        add(peer(name, 1, steps))
+    for variant in ("td3", "std3_c_fix"):
+        add(ours(variant, 1, steps))
+    base = {r["peer"]: r for r in rows if r["seeds"] == 1}
+    ratios = {
+        f"std3-jax td3 / {name}": {
+            "steady": round(
+                base["std3-jax td3"]["steady_env_steps_per_s"]
+                / base[name]["steady_env_steps_per_s"],
+                2,
+            ),
+            "wall": round(base[name]["wall_s"] / base["std3-jax td3"]["wall_s"], 2),
+        }
+        for name in ("rejax", "sbx", "sb3")
+    }
+    scaling = []
+    for seeds in (int(s) for s in args.seeds.split(",")):
+        if seeds == 1:
+            continue
+        scaling.append(peer("rejax", seeds, steps))
+        scaling.append(ours("td3", seeds, steps))
+        for row in scaling[-2:]:
+            print(json.dumps(row), file=sys.stderr, flush=True)
+    report = {
+        "benchmark": "peers",
+        "total_steps": steps,
+        "machine": machine_info(),
+        "rows": rows,
+        "ratios_ours_over_peer": ratios,
+        "seed_scaling": scaling,
+    }
+    _common.emit_json(report, args.out)
+
+
+if __name__ == "__main__":
+    main()
