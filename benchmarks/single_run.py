@@ -32,6 +32,7 @@ import time
 from typing import Any
 
 from std3_jax.machine import machine_info
+from std3_jax.rundir import read_metrics
 
 if __package__:
     from benchmarks import _common
@@ -75,9 +76,8 @@ def measure(setting: str, variant: str, seeds: int, total_steps: int, eval_every
             raise RuntimeError(f"{setting}: the CLI failed:\n{result.stderr[-2000:]}")
         with open(os.path.join(out, "summary.json")) as f:
             summary = json.load(f)
-        with open(os.path.join(out, "metrics.csv")) as f:
-            last = f.readlines()[-seeds:]
-    final = [float(line.split(",")[3]) for line in last]  # eval_return of the last round
+        rows = read_metrics(os.path.join(out, "metrics.csv"))
+    final = [r["eval_return"] for r in rows[-seeds:]]  # the last round
     return {
         "setting": setting,
         "variant": variant,
