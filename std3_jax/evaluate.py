@@ -112,20 +112,11 @@ def render(path: str, env_name: str, env: Any, states: Any, actions: Any) -> Non
         with open(path, "w") as f:
             f.write(html.render(env.sys, frames))
     else:
-        from std3_jax.plots import _pyplot
+        from std3_jax.plots import write_action_traces
 
-        plt = _pyplot()
-        fig, ax = plt.subplots(figsize=(6, 3.5))
         actions = np.asarray(actions)
-        for i in range(actions.shape[1]):
-            ax.plot(actions[:, i], lw=1.0, label=f"a[{i}]")
-        ax.set_xlabel("step")
-        ax.set_ylabel("executed action")
-        ax.set_title(env_name)
-        ax.legend()
-        fig.tight_layout()
-        fig.savefig(path, dpi=100)
-        plt.close(fig)
+        traces = {f"a[{i}]": actions[:, i] for i in range(actions.shape[1])}
+        write_action_traces(path, traces, env_name, "executed action (env units)")
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -64,19 +64,30 @@ def write_plots(
         fig.savefig(path, dpi=100)
         plt.close(fig)
         written.append(path)
-    fig, ax = plt.subplots(figsize=(6, 4))
-    for variant, trace in action_traces.items():
-        ax.plot(np.asarray(trace)[:, 0], label=variant)
-    ax.set_xlabel("time step")
-    ax.set_ylabel("action (component 0, env units)")
-    ax.set_title(f"{env}: final evaluation episode, seed 0")
-    ax.legend()
-    fig.tight_layout()
     path = os.path.join(out_dir, "actions.png")
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
+    write_action_traces(
+        path,
+        {variant: np.asarray(trace)[:, 0] for variant, trace in action_traces.items()},
+        f"{env}: final evaluation episode, seed 0",
+        "action (component 0, env units)",
+    )
     written.append(path)
     return written
+
+
+def write_action_traces(path: str, traces: dict[str, np.ndarray], title: str, ylabel: str) -> None:
+    """One line per trace [T] over the time step, saved as a PNG at `path`."""
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for label, trace in traces.items():
+        ax.plot(trace, label=label)
+    ax.set_xlabel("time step")
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
 
 
 def exponential_smoothing(values: np.ndarray, alpha: float = 0.1) -> np.ndarray:
