@@ -42,7 +42,7 @@ def make_losses(
 
     Args:
       actor: μ(s; θ_μ), outputs in [−1, 1]^A.
-      critic: twin Q(s, a; θ_Q), outputs [..., 2].
+      critic: twin Q(s, a; θ_Q), outputs [..., 2]; its `q1` method gives Q₁ alone, [...].
       roughness_weights: diagonal of P in the agent's action units (ρ of eq. 4).
       use_smoothing: compute μ(s_{t+1}) for the S/C regularisers; False compiles the
         plain TD3 actor loss (no extra forward pass).
@@ -89,7 +89,7 @@ def make_losses(
             action, next_action = both[:batch_size], both[batch_size:]
         else:
             action = actor.apply(actor_params, batch.obs)
-        q_value = jnp.mean(critic.apply(critic_params, batch.obs, action)[..., 0])
+        q_value = jnp.mean(critic.apply(critic_params, batch.obs, action, method="q1"))
         loss = -q_value
         penalty = jnp.float32(0.0)
         if use_smoothing:

@@ -112,6 +112,13 @@ class TwinCritic(nn.Module):
         )
         return twin(self.hidden_sizes, 1)(x)[..., 0, :]
 
+    def q1(self, obs: jax.Array, action: jax.Array) -> jax.Array:
+        """Q₁(s, a) alone, shape [...]: the actor loss (eq. 6) reads only the first critic,
+        so it need not run the second (`critic.apply(params, s, a, method="q1")`)."""
+        first = jax.tree.map(lambda p: p[0], self.variables["params"]["VmapMLP_0"])
+        x = jnp.concatenate([obs, action], axis=-1)
+        return MLP(self.hidden_sizes, 1, parent=None).apply({"params": first}, x)[..., 0]
+
 
 def to_env_units(action: jax.Array, low: jax.Array, high: jax.Array) -> jax.Array:
     """Rescale an agent action in [−1, 1] linearly to the env's box [low, high]."""

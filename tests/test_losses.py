@@ -49,6 +49,9 @@ class LinearTwinCritic(nn.Module):
         v = self.param("v", nn.initializers.zeros_init(), (action.shape[-1], 2))
         return c + obs @ u + action @ v
 
+    def q1(self, obs, action):
+        return self(obs, action)[..., 0]
+
 
 def actor_params(w, b):
     return {"params": {"w": jnp.asarray(w, jnp.float32), "b": jnp.asarray(b, jnp.float32)}}

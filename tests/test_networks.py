@@ -174,3 +174,29 @@ def test_to_env_units():
     )
     batch = to_env_units(jnp.array([[-1.0, 1.0, 0.0], [1.0, -1.0, 0.5]]), low, high)
     np.testing.assert_allclose(batch, [[-2.0, 1.0, 20.0], [2.0, 0.0, 25.0]])
+
+
+@pytest.mark.parametrize("shape", [(1, 3, 1), (7, 11, 3)])  # batch, obs, action
+def test_twin_critic_q1_is_the_first_head_bit_for_bit(shape):
+    """`q1` runs the first critic alone: the same values and actor gradients as head 0 of
+    the twin, so the TD3 actor loss skips Q₂ without changing a bit."""
+    batch, obs_size, action_size = shape
+    critic, actor = TwinCritic((32, 16)), Actor((16,), action_size)
+    keys = jax.random.split(jax.random.PRNGKey(3), 3)
+    obs = jax.random.normal(keys[0], (batch, obs_size))
+    c_params = critic.init(keys[1], obs, jnp.zeros((batch, action_size)))
+    a_params = actor.init(keys[2], obs)
+    np.testing.assert_array_equal(
+        critic.apply(c_params, obs, actor.apply(a_params, obs), method="q1"),
+        critic.apply(c_params, obs, actor.apply(a_params, obs))[..., 0],
+    )
+    assert critic.apply(c_params, obs[0], jnp.zeros(action_size), method="q1").shape == ()
+
+    def loss(head):
+        return jax.jit(jax.grad(lambda p: -jnp.mean(head(c_params, obs, actor.apply(p, obs)))))(
+            a_params
+        )
+
+    twin = loss(lambda c, s, a: critic.apply(c, s, a)[..., 0])
+    first = loss(lambda c, s, a: critic.apply(c, s, a, method="q1"))
+    jax.tree.map(np.testing.assert_array_equal, first, twin)
