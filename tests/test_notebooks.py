@@ -1,0 +1,60 @@
+"""The notebooks in `notebooks/` run top to bottom in a fresh Jupyter kernel.
+
+Each notebook's cell tagged `parameters` sets its budget; as papermill does, a cell injected
+after it sets the smaller budget below, so the suite runs all four in a couple of minutes.
+The notebooks are committed without outputs.
+"""
+
+from __future__ import annotations
+
+import os
+
+import pytest
+
+nbformat = pytest.importorskip("nbformat")
+nbclient = pytest.importorskip("nbclient")
+
+NOTEBOOKS = os.path.join(os.path.dirname(__file__), "..", "notebooks")
+SMALL_BUDGETS = {
+    "01_quickstart.ipynb": "TOTAL_STEPS, WARMUP_STEPS, EVAL_EVERY, SEEDS = 2_000, 500, 500, 2",
+    "02_schedules.ipynb": "TOTAL_STEPS, WARMUP_STEPS, EVAL_EVERY, SEEDS = 2_000, 500, 250, 1",
+    "03_highway.ipynb": "EPISODES = 2",
+    "04_sweeps.ipynb": (
+        "TOTAL_STEPS, WARMUP_STEPS, EVAL_EVERY, SEEDS = 2_000, 500, 500, 1\nWEIGHTS = [0.1, 10.0]"
+    ),
+}
+
+
+def read(name: str):
+    return nbformat.read(os.path.join(NOTEBOOKS, name), as_version=4)
+
+
+def test_every_notebook_has_a_small_budget():
+    assert sorted(n for n in os.listdir(NOTEBOOKS) if n.endswith(".ipynb")) == sorted(SMALL_BUDGETS)
+
+
+@pytest.mark.parametrize("name", sorted(SMALL_BUDGETS))
+def test_notebook_is_committed_without_outputs(name):
+    book = read(name)
+    nbformat.validate(book)
+    tagged = [c for c in book.cells if "parameters" in c.metadata.get("tags", [])]
+    assert len(tagged) == 1, "exactly one cell tagged `parameters` sets the budget"
+    for cell in book.cells:
+        if cell.cell_type == "code":
+            assert cell.outputs == [] and cell.execution_count is None, "strip the outputs"
+
+
+@pytest.mark.parametrize("name", sorted(SMALL_BUDGETS))
+def test_notebook_runs_top_to_bottom(name, tmp_path):
+    book = read(name)
+    index = next(i for i, c in enumerate(book.cells) if "parameters" in c.metadata.get("tags", []))
+    injected = nbformat.v4.new_code_cell(SMALL_BUDGETS[name])
+    injected.metadata["tags"] = ["injected-parameters"]
+    book.cells.insert(index + 1, injected)
+    # The kernel is a fresh process (no device count forced, matplotlib's inline backend),
+    # working in tmp_path: the notebook's relative run directory lands there.
+    client = nbclient.NotebookClient(
+        book, timeout=600, kernel_name="python3", resources={"metadata": {"path": str(tmp_path)}}
+    )
+    client.execute()
+    assert (tmp_path / "runs").is_dir()
