@@ -250,9 +250,10 @@ def _cell(mean: float, std: float, bold: bool) -> str:
 
 
 def load_results(results_dir: str, scale: str) -> dict[str, dict[str, Any]]:
-    """`load_env_results` of every env with results under `results_dir/scale`."""
+    """`load_env_results` of every env of the scale's plan with results under
+    `results_dir/scale` (other directories there, such as the highway's, are not Table 2's)."""
     scale_dir = os.path.join(results_dir, scale)
-    envs = sorted(os.listdir(scale_dir)) if os.path.isdir(scale_dir) else []
+    envs = sorted(e for e in SCALES[scale] if os.path.isdir(os.path.join(scale_dir, e)))
     loaded = {env: load_env_results(os.path.join(scale_dir, env)) for env in envs}
     return {env: results for env, results in loaded.items() if results is not None}
 

@@ -4,6 +4,7 @@ metrics, and a tiny `--scale paper` run end to end (resume, groups, tables, Fig.
 import json
 import os
 import pathlib
+import shutil
 
 import numpy as np
 import pytest
@@ -126,6 +127,9 @@ def test_tiny_paper_scale_run_writes_the_table_from_raw_metrics(tmp_path, monkey
     for png in ("fig5_paper_pendulum.png", "adaptive_paper_pendulum.png"):
         assert os.path.getsize(os.path.join(results, png)) > 10_000
 
+    # A directory of another benchmark beside the envs (paper_highway's) is not a Table 2 env.
+    shutil.copytree(os.path.join(env_dir, "group1"), os.path.join(results, "paper", "highway", "x"))
+    assert list(t2.load_results(results, "paper")) == ["pendulum"]
     # A second call finds both groups trained and leaves the results as they are.
     before = _read(os.path.join(env_dir, "group2", "timing.json"))
     t2.main(args)
