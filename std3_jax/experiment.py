@@ -168,7 +168,14 @@ class Prepared:
 
     @property
     def layout(self) -> runtime.RunLayout:
-        return runtime.run_layout(len(self.spec.runs), self.devices, self.spec.exact)
+        return runtime.run_layout(
+            len(self.spec.runs), self.devices, self.spec.exact, every_device=self.processes > 1
+        )
+
+    @property
+    def processes(self) -> int:
+        """The processes of the `jax.distributed` job training this run set (1: this one)."""
+        return jax.process_count()
 
     @property
     def num_padded(self) -> int:
@@ -336,6 +343,10 @@ def _run(
     run_dir, spec, setup = prepared.run_dir, prepared.spec, prepared.setup
     config = spec.config
     num_runs = len(spec.runs)
+    # In a multi-process job only process 0 writes the directory, after every process has
+    # checked it (`prepare`) and before any reads what process 0 wrote.
+    primary = runtime.is_primary()
+    runtime.barrier("std3_jax: prepared")
     sharding = runtime.run_sharding(prepared.layout.devices)
     keys, hparams = initial_inputs(spec)
     keys, hparams = jax.device_put(pad_runs((keys, hparams), prepared.num_padded), sharding)
@@ -364,27 +375,36 @@ def _run(
             return run_dir.read_summary()
         # Only now does the directory change: the extended config, the rows to recompute.
         with stop.critical():
-            run_dir.write_spec(spec)
-            run_dir.keep_metrics_through(config.warmup_steps + first_chunk * config.eval_every)
+            if primary:
+                run_dir.write_spec(spec)
+                run_dir.keep_metrics_through(config.warmup_steps + first_chunk * config.eval_every)
     else:
         with stop.critical():
-            run_dir.create(prepared.overwrite)
-            run_dir.write_spec(spec)
+            if primary:
+                run_dir.create(prepared.overwrite)
+                run_dir.write_spec(spec)
+        runtime.barrier("std3_jax: created")
         store = run_dir.checkpoints()
 
+    def append_log(message: str) -> None:
+        if primary:
+            run_dir.append_log(message)
+
     def log_line(message: str) -> None:  # to the caller and to run.log
-        log(message)
-        run_dir.append_log(message)
+        if primary:
+            log(message)
+        append_log(message)
 
     layout = prepared.layout
-    run_dir.append_log(
+    processes = f" in {prepared.processes} processes" if prepared.processes > 1 else ""
+    append_log(
         f"{f'resume after chunk {first_chunk}' if prepared.resume else 'start'}: "
         f"{num_runs} runs ({', '.join(spec.labels)} × seeds {list(spec.seeds)}), fingerprint "
         f"{spec.fingerprint()}, {len(layout.devices)} of {len(prepared.devices)} devices "
-        f"({', '.join(str(d) for d in layout.devices)}), {layout.num_padded} runs on the run "
-        f"axis{' (exact)' if spec.exact else ''}"
+        f"({', '.join(str(d) for d in layout.devices)}){processes}, {layout.num_padded} runs on "
+        f"the run axis{' (exact)' if spec.exact else ''}"
     )
-    run_dir.append_log(f"versions: {json.dumps(library_versions())}")
+    append_log(f"versions: {json.dumps(library_versions())}")
     t0 = time.time()
     close_bar = close_board = None
     try:
@@ -407,15 +427,14 @@ def _run(
         compile_s = time.time() - t_compile
         log_line(f"compiled in {compile_s:.1f} s")
         stop.exit_message = None
-        hooks: list[Hook] = [
-            check_finite_hook(spec),
-            csv_hook(run_dir),
-            checkpoint_hook(store, spec),
-        ]
-        if progress:
+        hooks: list[Hook] = [check_finite_hook(spec)]
+        if primary:
+            hooks.append(csv_hook(run_dir))
+        hooks.append(checkpoint_hook(store, spec, write=primary))
+        if progress and primary:
             bar_hook, close_bar = progress_hook(spec, first_chunk)
             hooks.append(bar_hook)
-        if tensorboard is not None:
+        if tensorboard is not None and primary:
             board_hook, close_board = tensorboard_hook(tensorboard, spec)
             hooks.append(board_hook)
         hooks.extend(extra_hooks)
@@ -423,7 +442,7 @@ def _run(
         t_train = time.time()
         state, chunk, last = train_loop(round_fn, state, spec, first_chunk, last_chunk, hooks, stop)
         train_s = time.time() - t_train
-        if stop.requested and chunk < config.num_chunks:
+        if chunk < last_chunk:  # a signal (to this or another process) stopped the loop
             raise _stopped(stop, run_dir, store, spec)
     finally:
         if close_bar is not None:
@@ -442,7 +461,7 @@ def _run(
         "devices": len(prepared.layout.devices),
         "padded_runs": prepared.num_padded,
     }
-    run_dir.append_log(
+    append_log(
         f"trained chunks {first_chunk + 1}-{chunk} of {config.num_chunks} in {train_s:.1f} s "
         f"({timing['env_steps_per_s']} env-steps/s over the runs); wall {elapsed:.1f} s"
     )
@@ -456,7 +475,8 @@ def _run(
 
 
 def _stopped(stop: StopFlag, run_dir: RunDir, store: CheckpointStore, spec: RunSpec) -> Interrupted:
-    return Interrupted(f"interrupted by {stop.signal_name}: {_saved_message(run_dir, store, spec)}")
+    by = stop.signal_name or "a signal to another process of the job"
+    return Interrupted(f"interrupted by {by}: {_saved_message(run_dir, store, spec)}")
 
 
 def _saved_message(run_dir: RunDir, store: CheckpointStore, spec: RunSpec) -> str:
@@ -489,14 +509,18 @@ def finish(
 ) -> dict[str, Any]:
     """Write the final policies, summary.json and the plots (`last_eval`: the last round's
     `EvalMetrics`, for the action-trace plot; `timing`: this process's compile and training
-    times and rate)."""
+    times and rate). In a multi-process job every process gathers the policies, process 0
+    writes, and the others return only {"written_by_process": 0}."""
     num_runs = len(spec.runs)
     policy = {
         "actor_params": state.actor_params,
         "obs_mean": state.normalizer.obs_rms.mean,
         "obs_var": state.normalizer.obs_rms.var,
     }
-    run_dir.save_policy(unpad_runs(jax.device_get(policy), num_runs))
+    host_policy = unpad_runs(runtime.to_host(policy), num_runs)
+    if not runtime.is_primary():
+        return {"written_by_process": 0}
+    run_dir.save_policy(host_policy)
     rows = run_dir.read_metrics()
     result = summary.summarize(
         rows,

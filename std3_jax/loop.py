@@ -19,7 +19,7 @@ from typing import Any
 import jax
 import numpy as np
 
-from std3_jax import sweep
+from std3_jax import runtime, sweep
 from std3_jax.errors import NonFiniteLossError
 from std3_jax.interrupts import StopFlag, wait
 from std3_jax.rundir import CheckpointStore, RunDir, RunSpec
@@ -96,16 +96,18 @@ def csv_hook(run_dir: RunDir) -> Hook:
     return hook
 
 
-def checkpoint_hook(store: CheckpointStore, spec: RunSpec) -> Hook:
-    """Checkpoint every round (unpadded host arrays)."""
+def checkpoint_hook(store: CheckpointStore, spec: RunSpec, write: bool = True) -> Hook:
+    """Checkpoint every round (unpadded host arrays). In a multi-process job every process
+    gathers the state and only the one with `write` (process 0) saves it."""
     num_runs = len(spec.runs)
     fingerprint = spec.fingerprint()
 
     def hook(report: RoundReport) -> None:
         # To the host first, then drop the padding runs: slicing on device dispatches a
         # small program per leaf.
-        host_state = unpad_runs(wait(jax.device_get, report.state), num_runs)
-        store.save(report.chunk, host_state, fingerprint)
+        host_state = unpad_runs(wait(runtime.to_host, report.state), num_runs)
+        if write:
+            store.save(report.chunk, host_state, fingerprint)
 
     return hook
 
@@ -206,10 +208,11 @@ def train_loop(
     num_runs = len(spec.runs)
     chunk = first_chunk
     metrics = None
-    while chunk < last_chunk and not (stop and stop.requested):
+    # A signal to any process stops them all after the same round.
+    while chunk < last_chunk and not runtime.any_process(bool(stop and stop.requested)):
         state, metrics = round_fn(state)  # dispatched; the device works on
         chunk += 1
-        metrics = unpad_runs(wait(jax.device_get, metrics), num_runs)
+        metrics = unpad_runs(wait(runtime.to_host, metrics), num_runs)
         step = config.warmup_steps + chunk * config.eval_every
         report = RoundReport(chunk, step, metrics, metrics_rows(spec, step, metrics), state)
         with stop.critical() if stop else contextlib.nullcontext():

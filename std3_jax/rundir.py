@@ -380,14 +380,14 @@ class RunDir:
     # ----- arrays -----------------------------------------------------------------------
     def save_policy(self, tree: Any) -> None:
         """Write the final policies (leading axis: the spec's runs) as host arrays."""
-        with ocp.StandardCheckpointer() as checkpointer:
+        with _checkpointer() as checkpointer:
             checkpointer.save(self.file(POLICY_DIR), _host(tree), force=True)
 
     def load_policy_tree(self) -> Any:
         path = self.file(POLICY_DIR)
         if not os.path.isdir(path):
             raise RunDirError(f"{self.path} has no trained policy yet ({POLICY_DIR}/ is missing)")
-        with ocp.StandardCheckpointer() as checkpointer:
+        with _checkpointer() as checkpointer:
             return checkpointer.restore(path)  # saved as numpy: restored as numpy
 
     def checkpoints(self) -> CheckpointStore:
@@ -397,13 +397,27 @@ class RunDir:
         return os.path.isdir(self.file(POLICY_DIR))
 
 
+def _this_process_only() -> ocp.options.MultiprocessingOptions:
+    """Orbax acting for this process alone. The run directory holds host arrays that only
+    process 0 writes (`runtime`), so in a `jax.distributed` job orbax must neither wait for
+    the other processes nor leave the writing or reading to process 0."""
+    index = jax.process_index()
+    return ocp.options.MultiprocessingOptions(primary_host=index, active_processes={index})
+
+
+def _checkpointer() -> ocp.StandardCheckpointer:
+    return ocp.StandardCheckpointer(multiprocessing_options=_this_process_only())
+
+
 class CheckpointStore:
     """The chunk checkpoints of a run: unpadded host arrays plus the RunSpec fingerprint."""
 
     def __init__(self, directory: str, corrupt_directory: str, max_to_keep: int = 2) -> None:
         self.directory = directory
         self.corrupt_directory = corrupt_directory
-        options = ocp.CheckpointManagerOptions(max_to_keep=max_to_keep, create=True)
+        options = ocp.CheckpointManagerOptions(
+            max_to_keep=max_to_keep, create=True, multiprocessing_options=_this_process_only()
+        )
         self.manager = ocp.CheckpointManager(directory, options=options)
 
     def steps(self) -> list[int]:
@@ -451,6 +465,8 @@ class CheckpointStore:
         return None
 
     def _warn_unreadable(self, step: int, err: Exception) -> None:
+        if jax.process_index() != 0:  # process 0 sets it aside; the others skip it too
+            return
         moved = self._set_aside(step)
         log.warning("checkpoint %s is unreadable (%s); moved to %s", step, err, moved)
         print(f"warning: checkpoint {step} is unreadable; moved it to {moved}")

@@ -1,7 +1,14 @@
-"""Process set-up shared by the CLI and the benchmarks: devices, the run-axis sharding and
-the persistent compilation cache.
+"""Process set-up shared by the CLI and the benchmarks: devices, the run-axis sharding, the
+persistent compilation cache, and the processes of a `jax.distributed` job.
 
-`use_all_cores` must run before JAX starts its backends (before the first array is made).
+`use_all_cores` and `initialize_processes` must run before JAX starts its backends (before
+the first array is made).
+
+Many processes (hosts) train one run set as one multi-controller program: the run axis is
+sharded over every process's devices, each process computes the runs on its own devices,
+and the host loop gathers the round's metrics (and, at a checkpoint, the state) to every
+process with `to_host`. Only process 0 writes the run directory, so it is the same
+directory a single process writes, readable and resumable with any process count.
 """
 
 from __future__ import annotations
@@ -10,6 +17,7 @@ import contextlib
 import dataclasses
 import os
 from collections.abc import Sequence
+from typing import Any
 
 import jax
 import numpy as np
@@ -68,17 +76,23 @@ class RunLayout:
     num_padded: int
 
 
-def run_layout(num_runs: int, devices: Sequence[jax.Device], exact: bool = False) -> RunLayout:
+def run_layout(
+    num_runs: int,
+    devices: Sequence[jax.Device],
+    exact: bool = False,
+    every_device: bool = False,
+) -> RunLayout:
     """The run axis of `num_runs` runs on `devices`.
 
     Default: no more devices than runs, and as few padding runs as the split allows (1 run:
     one device, no padding). `exact`: every device, ≥ 2 runs on each, so every device runs a
     batched program and each run equals itself in any larger set, bit for bit, at the cost
-    of the padding (a run alone computes 2 runs per device).
+    of the padding (a run alone computes 2 runs per device). `every_device`: use every
+    device even with fewer runs (a multi-process job: each process must hold a share).
     """
     if num_runs < 1 or not devices:
         raise ValueError(f"need runs and devices, got {num_runs} runs on {len(devices)} devices")
-    used = len(devices) if exact else min(len(devices), num_runs)
+    used = len(devices) if exact or every_device else min(len(devices), num_runs)
     per_device = -(-num_runs // used)
     if exact:
         per_device = max(MIN_RUNS_PER_DEVICE, per_device)
@@ -120,3 +134,55 @@ def available_memory_bytes(devices: Sequence[jax.Device] = ()) -> int | None:
         with contextlib.suppress(ValueError, OSError):
             available = os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
     return available
+
+
+# ----- the processes of a jax.distributed job -----------------------------------------------
+def initialize_processes(
+    coordinator: str | None = None,
+    num_processes: int | None = None,
+    process_id: int | None = None,
+) -> tuple[int, int]:
+    """Join a `jax.distributed` job (before JAX starts its backends): (this process's index,
+    the process count). Without arguments, the cluster's environment (SLURM, Open MPI, a TPU
+    pod, ...) says where process 0 is; a failure is a one-line ResourceError."""
+    try:
+        jax.distributed.initialize(
+            coordinator_address=coordinator, num_processes=num_processes, process_id=process_id
+        )
+    except (RuntimeError, ValueError) as err:
+        first = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
+        raise ResourceError(f"jax.distributed could not start: {first}") from None
+    return jax.process_index(), jax.process_count()
+
+
+def is_primary() -> bool:
+    """Whether this process writes the run directory (process 0; every single process)."""
+    return jax.process_index() == 0
+
+
+def to_host(tree: Any) -> Any:
+    """Every leaf as a host numpy array, in full on every process (gathered from the other
+    processes' devices in a multi-process job; every process must call it)."""
+    if jax.process_count() > 1:
+        from jax.experimental import multihost_utils
+
+        return jax.tree.map(np.asarray, multihost_utils.process_allgather(tree, tiled=True))
+    return jax.tree.map(np.asarray, jax.device_get(tree))
+
+
+def any_process(flag: bool) -> bool:
+    """Whether `flag` is set on any process (every process must call it), so that all of
+    them stop after the same round."""
+    if jax.process_count() == 1:
+        return flag
+    from jax.experimental import multihost_utils
+
+    return bool(np.any(multihost_utils.process_allgather(np.array([flag]))))
+
+
+def barrier(name: str) -> None:
+    """Wait until every process got here (nothing to wait for in a single process)."""
+    if jax.process_count() > 1:
+        from jax.experimental import multihost_utils
+
+        multihost_utils.sync_global_devices(name)

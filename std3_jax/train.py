@@ -132,6 +132,21 @@ def build_parser() -> argparse.ArgumentParser:
         "larger set bit for bit (a run alone then costs 2 runs per device)",
     )
     parser.add_argument(
+        "--distributed",
+        action="store_true",
+        help="this process is one of a jax.distributed job (run the same command in every "
+        "process, e.g. one per host under srun): the run axis is sharded over every "
+        "process's devices and process 0 writes the run directory; without --coordinator, "
+        "the cluster's environment (SLURM, Open MPI, ...) says where process 0 is",
+    )
+    parser.add_argument(
+        "--coordinator",
+        metavar="HOST:PORT",
+        help="with --distributed: process 0's address (then also --num-processes, --process-id)",
+    )
+    parser.add_argument("--num-processes", metavar="N", help="with --coordinator")
+    parser.add_argument("--process-id", metavar="I", help="with --coordinator: 0 … N−1")
+    parser.add_argument(
         "--tensorboard",
         action="store_true",
         help="also write TensorBoard scalars to DIR/tensorboard, one run per variant and seed "
@@ -255,6 +270,7 @@ def _main(args: argparse.Namespace) -> int:
         except ValueError as err:
             raise ConfigError(str(err)) from None
         runtime.use_all_cores()
+        process = _join_processes(args)
         runtime.enable_compilation_cache()
 
         if args.resume is not None:
@@ -309,8 +325,41 @@ def _main(args: argparse.Namespace) -> int:
         return RunDirError.exit_code
     if "variants" in result:
         print(summary.format_table(result, config.env))
+    if process != 0:
+        print(f"process {process}: trained its share; process 0 wrote {prepared.run_dir.path}")
+        return 0
     print(f"wall time {time.time() - t0:.0f} s; results in {prepared.run_dir.path}")
     return 0
+
+
+def _join_processes(args: argparse.Namespace) -> int:
+    """With --distributed, join the job and return this process's index; else 0."""
+    from std3_jax import runtime
+    from std3_jax.errors import ConfigError
+
+    flags = (
+        ("--coordinator", args.coordinator),
+        ("--num-processes", args.num_processes),
+        ("--process-id", args.process_id),
+    )
+    given = [flag for flag, value in flags if value is not None]
+    if not args.distributed:
+        if given:
+            raise ConfigError(f"{given[0]} needs --distributed")
+        return 0
+    if given and len(given) < 3:
+        raise ConfigError("--coordinator, --num-processes and --process-id go together")
+    count = index = None
+    if given:
+        count = _int_flag("--num-processes", args.num_processes)
+        try:
+            index = int(args.process_id)
+        except ValueError:
+            raise ConfigError(f"--process-id expects an integer, got {args.process_id!r}") from None
+        if not 0 <= index < count:
+            raise ConfigError(f"--process-id must be in [0, {count}), got {index}")
+    index, _ = runtime.initialize_processes(args.coordinator, count, index)
+    return index
 
 
 if __name__ == "__main__":

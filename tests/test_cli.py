@@ -76,6 +76,13 @@ BAD_INPUTS = [
     (["--summary-best", "2.5"], CONFIG, "--summary-best expects an integer, got '2.5'"),
     (["--summary-last", "1.5"], CONFIG, "--summary-last must be in (0, 1]"),
     (["--summary-last", "x"], CONFIG, "--summary-last expects a number in (0, 1]"),
+    (["--coordinator", "localhost:1"], CONFIG, "--coordinator needs --distributed"),
+    (["--distributed", "--process-id", "0"], CONFIG, "go together"),
+    (
+        ["--distributed", "--coordinator", "h:1", "--num-processes", "2", "--process-id", "2"],
+        CONFIG,
+        "--process-id must be in [0, 2), got 2",
+    ),
     (["--out="], CONFIG, "--out must be a non-empty path"),
     (["--resume="], CONFIG, "--resume must be a non-empty path"),
     (["--resume", "/no/such/run"], RUNDIR, "cannot resume /no/such/run: no such directory"),

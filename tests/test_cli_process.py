@@ -8,10 +8,12 @@ import os
 import random
 import shutil
 import signal
+import socket
 import subprocess
 import sys
 import time
 
+import numpy as np
 import pytest
 
 TINY = [
@@ -138,6 +140,65 @@ print("actions", actions)
         "labels ['td3', 'std3_s_lin[lin_max_weight=0.1]', 'std3_s_lin[lin_max_weight=0.8]']"
         in opened.stdout
     )
+
+
+def _free_port() -> int:
+    with socket.socket() as sock:
+        sock.bind(("localhost", 0))
+        return sock.getsockname()[1]
+
+
+def _policy_leaves(run: str) -> list:
+    import jax
+
+    from std3_jax.rundir import RunDir
+
+    return jax.tree.leaves(RunDir(run).load_policy_tree())
+
+
+def test_two_processes_of_a_distributed_job_write_the_single_process_run(
+    finished_run, cache, tmp_path
+):
+    """`--distributed` with 2 local processes of 1 device each: the run axis is sharded over
+    both, process 0 writes one run directory, and it equals the single-process run on 2
+    devices (`finished_run`) bit for bit; a single process then resumes it as any run."""
+    out = str(tmp_path / "distributed")
+    port = str(_free_port())
+    args = [*TINY, "--variant", "td3,std3_c_adapt", "--seeds", "2", "--out", out]
+    args += ["--distributed", "--coordinator", f"localhost:{port}", "--num-processes", "2"]
+    processes = [
+        subprocess.Popen(
+            [sys.executable, "-m", "std3_jax.train", *args, "--process-id", str(index)],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+            env=_env(1, cache),
+        )
+        for index in (0, 1)
+    ]
+    outputs = [p.communicate(timeout=600) for p in processes]
+    for p, (_, stderr) in zip(processes, outputs):
+        assert p.returncode == 0, stderr
+    assert "std3_c_adapt" in outputs[0][0]  # process 0 prints the summary table
+    assert f"process 1: trained its share; process 0 wrote {out}" in outputs[1][0]
+    with open(os.path.join(out, "run.log")) as f:
+        assert "2 of 2 devices (cpu:0, cpu:2048) in 2 processes" in f.read()
+    for name in ("metrics.csv", "config.json"):
+        with open(os.path.join(out, name)) as a, open(os.path.join(finished_run, name)) as b:
+            assert a.read() == b.read(), name
+    for mine, theirs in zip(_policy_leaves(out), _policy_leaves(finished_run), strict=True):
+        np.testing.assert_array_equal(mine, theirs)
+    # Opened anywhere: one process with one device extends both runs alike.
+    reference = str(tmp_path / "single")
+    shutil.copytree(finished_run, reference)
+    resumes = [_cli(["--resume", r, "--total-steps", "800", "--no-progress"], cache, 1)
+               for r in (out, reference)]  # fmt: skip
+    assert all(r.returncode == 0 for r in resumes), [r.stderr for r in resumes]
+    with (
+        open(os.path.join(out, "metrics.csv")) as a,
+        open(os.path.join(reference, "metrics.csv")) as b,
+    ):
+        assert a.read() == b.read()
 
 
 @pytest.mark.parametrize("devices", [1, 3])
