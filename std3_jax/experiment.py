@@ -172,6 +172,16 @@ class Prepared:
             len(self.spec.runs), self.devices, self.spec.exact, every_device=self.processes > 1
         )
 
+    def memory_share(self) -> tuple[int, list[jax.Device]]:
+        """The runs whose state this process must hold, and its devices of the layout: on
+        accelerators its own share of the run axis; on CPU every run, because each process
+        gathers the whole state to its host memory at a checkpoint (`runtime.to_host`)."""
+        layout = self.layout
+        mine = [d for d in layout.devices if d.process_index == jax.process_index()]
+        if not mine or mine[0].platform == "cpu":
+            return layout.num_padded, mine or list(layout.devices)
+        return layout.num_padded * len(mine) // len(layout.devices), mine
+
     @property
     def processes(self) -> int:
         """The processes of the `jax.distributed` job training this run set (1: this one)."""
@@ -204,7 +214,7 @@ def prepare(
     setup = make_setup(config)
     spec = make_spec(config, variants, seeds, setup, sweep=grid, exact=exact)
     prepared = Prepared(run_dir, spec, setup, devices, resume=False, overwrite=overwrite)
-    check_memory(config, setup, prepared.num_padded, prepared.layout.devices)
+    check_memory(config, setup, *prepared.memory_share())
     return prepared
 
 
@@ -237,7 +247,7 @@ def prepare_resume(out_dir: str, total_steps: int | None = None) -> Prepared:
             f"{spec.config.env!r}: recorded {spec.env}, built {recorded.env}"
         )
     prepared = Prepared(run_dir, spec, setup, devices, resume=True, overwrite=False)
-    check_memory(spec.config, setup, prepared.num_padded, prepared.layout.devices)
+    check_memory(spec.config, setup, *prepared.memory_share())
     return prepared
 
 
