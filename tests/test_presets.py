@@ -88,3 +88,19 @@ def test_highway_paper_preset_is_sections_5_1_and_5_3(env, episode, f_p1) -> Non
     assert config.total_steps == 300 * episode and config.eval_every == episode
     assert config.warmup_steps % episode == 0 and config.warmup_steps >= 10_000
     assert config.eval_episodes == 1 and config.f_p1 == f_p1
+
+
+def test_highway_quick_preset_is_the_measured_fig2_budget() -> None:
+    """The overtaking quick preset is the config of the committed CPU-scale Fig. 2 run."""
+    import json
+    import os
+
+    path = os.path.join(
+        os.path.dirname(__file__), "..", "results", "cpu", "highway", "overtaking", "config.json"
+    )
+    with open(path) as f:
+        measured = json.load(f)["config"]
+    for env in ("highway_overtaking", "highway_overtaking_safe"):
+        quick = presets.preset(env, "quick")
+        for key in ("total_steps", "warmup_steps", "eval_every", "eval_episodes", "f_p1"):
+            assert getattr(quick, key) == measured[key], (env, key)
