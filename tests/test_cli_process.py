@@ -5,6 +5,7 @@ moment, aim a failing start at a finished run, resume past a truncated checkpoin
 import hashlib
 import json
 import os
+import pathlib
 import random
 import shutil
 import signal
@@ -199,6 +200,48 @@ def test_two_processes_of_a_distributed_job_write_the_single_process_run(
         open(os.path.join(reference, "metrics.csv")) as b,
     ):
         assert a.read() == b.read()
+
+
+def test_a_signal_to_one_process_stops_the_whole_job_after_the_same_round(tmp_path, cache):
+    """SIGINT to process 1 of a 2-process job: both stop after the same round and exit 130,
+    process 0 has checkpointed it, and one process resumes the run to its end."""
+    out = str(tmp_path / "distributed")
+    # 20 rounds, so that the job is still training when the signal comes.
+    args = ["--total-steps", "2500", *TINY[2:], "--variant", "td3", "--seeds", "2", "--out", out]
+    args += ["--distributed", "--coordinator", f"localhost:{_free_port()}", "--num-processes", "2"]
+    processes = [
+        subprocess.Popen(
+            [sys.executable, "-m", "std3_jax.train", *args, "--process-id", str(index)],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+            env=_env(1, cache),
+        )
+        for index in (0, 1)
+    ]
+    _wait_for(processes[0], "compiled in")
+    metrics = os.path.join(out, "metrics.csv")
+    deadline = time.time() + 300
+    while time.time() < deadline:  # until a round is done
+        if os.path.exists(metrics) and len(pathlib.Path(metrics).read_text().splitlines()) > 1:
+            break
+        time.sleep(0.2)
+    processes[1].send_signal(signal.SIGINT)
+    errors = [p.communicate(timeout=300)[1] for p in processes]
+    assert [p.returncode for p in processes] == [130, 130], errors
+    assert "interrupted by SIGINT" in errors[1], errors[1]
+    assert (
+        "interrupted by a signal to another process of the job: checkpoint of chunk" in (errors[0])
+    ), errors[0]
+    with open(metrics) as f:
+        steps = [int(line.split(",")[0]) for line in f.readlines()[1:]]
+    saved = sorted(int(s) for s in os.listdir(os.path.join(out, "checkpoints")) if s.isdigit())
+    assert len(steps) == 2 * saved[-1] and saved[-1] < 20  # every row of every saved round
+    result = _cli(["--resume", out, "--no-progress"], cache, 1)
+    assert result.returncode == 0, result.stderr
+    with open(metrics) as f:
+        steps = [int(line.split(",")[0]) for line in f.readlines()[1:]]
+    assert steps == [s for s in range(600, 2600, 100) for _ in range(2)]
 
 
 @pytest.mark.parametrize("devices", [1, 3])
