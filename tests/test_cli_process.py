@@ -157,19 +157,12 @@ def _policy_leaves(run: str) -> list:
     return jax.tree.leaves(RunDir(run).load_policy_tree())
 
 
-def test_two_processes_of_a_distributed_job_write_the_single_process_run(
-    finished_run, cache, tmp_path
-):
-    """`--distributed` with 2 local processes of 1 device each: the run axis is sharded over
-    both, process 0 writes one run directory, and it equals the single-process run on 2
-    devices (`finished_run`) bit for bit; a single process then resumes it as any run."""
-    out = str(tmp_path / "distributed")
-    port = str(_free_port())
-    args = [*TINY, "--variant", "td3,std3_c_adapt", "--seeds", "2", "--out", out]
-    args += ["--distributed", "--coordinator", f"localhost:{port}", "--num-processes", "2"]
-    processes = [
+def _start_job(args, cache) -> list[subprocess.Popen]:
+    """The 2 processes, of 1 device each, of a local `--distributed` job training `args`."""
+    job = ["--distributed", "--coordinator", f"localhost:{_free_port()}", "--num-processes", "2"]
+    return [
         subprocess.Popen(
-            [sys.executable, "-m", "std3_jax.train", *args, "--process-id", str(index)],
+            [sys.executable, "-m", "std3_jax.train", *args, *job, "--process-id", str(index)],
             stdout=subprocess.PIPE,
             stderr=subprocess.PIPE,
             text=True,
@@ -177,6 +170,17 @@ def test_two_processes_of_a_distributed_job_write_the_single_process_run(
         )
         for index in (0, 1)
     ]
+
+
+def test_two_processes_of_a_distributed_job_write_the_single_process_run(
+    finished_run, cache, tmp_path
+):
+    """`--distributed` with 2 local processes of 1 device each: the run axis is sharded over
+    both, process 0 writes one run directory, and it equals the single-process run on 2
+    devices (`finished_run`) bit for bit; a single process then resumes it as any run."""
+    out = str(tmp_path / "distributed")
+    args = [*TINY, "--variant", "td3,std3_c_adapt", "--seeds", "2", "--out", out]
+    processes = _start_job(args, cache)
     outputs = [p.communicate(timeout=600) for p in processes]
     for p, (_, stderr) in zip(processes, outputs):
         assert p.returncode == 0, stderr
@@ -208,17 +212,7 @@ def test_a_signal_to_one_process_stops_the_whole_job_after_the_same_round(tmp_pa
     out = str(tmp_path / "distributed")
     # 20 rounds, so that the job is still training when the signal comes.
     args = ["--total-steps", "2500", *TINY[2:], "--variant", "td3", "--seeds", "2", "--out", out]
-    args += ["--distributed", "--coordinator", f"localhost:{_free_port()}", "--num-processes", "2"]
-    processes = [
-        subprocess.Popen(
-            [sys.executable, "-m", "std3_jax.train", *args, "--process-id", str(index)],
-            stdout=subprocess.PIPE,
-            stderr=subprocess.PIPE,
-            text=True,
-            env=_env(1, cache),
-        )
-        for index in (0, 1)
-    ]
+    processes = _start_job(args, cache)
     _wait_for(processes[0], "compiled in")
     metrics = os.path.join(out, "metrics.csv")
     deadline = time.time() + 300
