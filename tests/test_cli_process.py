@@ -210,15 +210,16 @@ def test_a_signal_to_one_process_stops_the_whole_job_after_the_same_round(tmp_pa
     """SIGINT to process 1 of a 2-process job: both stop after the same round and exit 130,
     process 0 has checkpointed it, and one process resumes the run to its end."""
     out = str(tmp_path / "distributed")
-    # 20 rounds, so that the job is still training when the signal comes.
-    args = ["--total-steps", "2500", *TINY[2:], "--variant", "td3", "--seeds", "2", "--out", out]
+    # 20 rounds of 500 steps, so that the job is still training when the signal comes.
+    args = ["--total-steps", "10500", "--eval-every", "500", *TINY[4:]]
+    args += ["--variant", "td3", "--seeds", "2", "--out", out]
     processes = _start_job(args, cache)
     _wait_for(processes[0], "compiled in")
-    metrics = os.path.join(out, "metrics.csv")
-    deadline = time.time() + 300
-    while time.time() < deadline:  # until a round is done
-        if os.path.exists(metrics) and len(pathlib.Path(metrics).read_text().splitlines()) > 1:
-            break
+    metrics = pathlib.Path(out, "metrics.csv")
+    # Until process 0 has written a round's rows (or ended, which the asserts then report).
+    while processes[0].poll() is None and not (
+        metrics.exists() and len(metrics.read_text().splitlines()) > 1
+    ):
         time.sleep(0.2)
     processes[1].send_signal(signal.SIGINT)
     errors = [p.communicate(timeout=300)[1] for p in processes]
@@ -235,7 +236,7 @@ def test_a_signal_to_one_process_stops_the_whole_job_after_the_same_round(tmp_pa
     assert result.returncode == 0, result.stderr
     with open(metrics) as f:
         steps = [int(line.split(",")[0]) for line in f.readlines()[1:]]
-    assert steps == [s for s in range(600, 2600, 100) for _ in range(2)]
+    assert steps == [s for s in range(1000, 10600, 500) for _ in range(2)]
 
 
 @pytest.mark.parametrize("devices", [1, 3])
