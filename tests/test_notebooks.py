@@ -9,10 +9,9 @@ from __future__ import annotations
 
 import os
 
+import nbclient  # the dev extra installs both: a missing one fails rather than skips
+import nbformat
 import pytest
-
-nbformat = pytest.importorskip("nbformat")
-nbclient = pytest.importorskip("nbclient")
 
 NOTEBOOKS = os.path.join(os.path.dirname(__file__), "..", "notebooks")
 SMALL_BUDGETS = {
@@ -29,6 +28,10 @@ def read(name: str):
     return nbformat.read(os.path.join(NOTEBOOKS, name), as_version=4)
 
 
+def is_parameters(cell) -> bool:
+    return "parameters" in cell.metadata.get("tags", [])
+
+
 def test_every_notebook_has_a_small_budget():
     assert sorted(n for n in os.listdir(NOTEBOOKS) if n.endswith(".ipynb")) == sorted(SMALL_BUDGETS)
 
@@ -37,7 +40,7 @@ def test_every_notebook_has_a_small_budget():
 def test_notebook_is_committed_without_outputs(name):
     book = read(name)
     nbformat.validate(book)
-    tagged = [c for c in book.cells if "parameters" in c.metadata.get("tags", [])]
+    tagged = [c for c in book.cells if is_parameters(c)]
     assert len(tagged) == 1, "exactly one cell tagged `parameters` sets the budget"
     for cell in book.cells:
         if cell.cell_type == "code":
@@ -47,7 +50,7 @@ def test_notebook_is_committed_without_outputs(name):
 @pytest.mark.parametrize("name", sorted(SMALL_BUDGETS))
 def test_notebook_runs_top_to_bottom(name, tmp_path):
     book = read(name)
-    index = next(i for i, c in enumerate(book.cells) if "parameters" in c.metadata.get("tags", []))
+    index = next(i for i, c in enumerate(book.cells) if is_parameters(c))
     injected = nbformat.v4.new_code_cell(SMALL_BUDGETS[name])
     injected.metadata["tags"] = ["injected-parameters"]
     book.cells.insert(index + 1, injected)
