@@ -21,6 +21,7 @@ from typing import Any
 
 import jax
 import numpy as np
+from jax.experimental import multihost_utils
 
 from std3_jax.errors import ResourceError
 
@@ -164,8 +165,6 @@ def to_host(tree: Any) -> Any:
     """Every leaf as a host numpy array, in full on every process (gathered from the other
     processes' devices in a multi-process job; every process must call it)."""
     if jax.process_count() > 1:
-        from jax.experimental import multihost_utils
-
         return jax.tree.map(np.asarray, multihost_utils.process_allgather(tree, tiled=True))
     return jax.tree.map(np.asarray, jax.device_get(tree))
 
@@ -175,14 +174,10 @@ def any_process(flag: bool) -> bool:
     them stop after the same round."""
     if jax.process_count() == 1:
         return flag
-    from jax.experimental import multihost_utils
-
     return bool(np.any(multihost_utils.process_allgather(np.array([flag]))))
 
 
 def barrier(name: str) -> None:
     """Wait until every process got here (nothing to wait for in a single process)."""
     if jax.process_count() > 1:
-        from jax.experimental import multihost_utils
-
         multihost_utils.sync_global_devices(name)
