@@ -4,6 +4,8 @@
     nohup python -m benchmarks.paper_table2 --scale cpu --envs pendulum --commit > t2.log 2>&1 &
     # after an interruption (Ctrl-C, a crash, a closed laptop): go on where it stopped
     python -m benchmarks.paper_table2 --scale cpu --envs pendulum --resume --commit
+    # one group of a split env only (the others already in --results)
+    python -m benchmarks.paper_table2 --scale cpu --envs inverted_double_pendulum --groups group2
     # the tables only, recomputed from the committed metrics.csv files
     python -m benchmarks.paper_table2 --scale cpu --table-only
 
@@ -405,6 +407,9 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--overwrite", action="store_true", help="retrain finished groups")
     parser.add_argument("--commit", action="store_true", help="git-commit each finished group")
     parser.add_argument("--table-only", action="store_true", help="only rewrite the tables")
+    parser.add_argument(
+        "--groups", default=None, help="comma-separated groups to train (default: every group)"
+    )
     args = parser.parse_args(argv)
     plans = SCALES[args.scale]
     names = list(plans) if args.envs is None else [e.strip() for e in args.envs.split(",")]
@@ -414,6 +419,12 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     if args.seeds is not None and args.seeds < 1:
         parser.error(f"--seeds must be >= 1, got {args.seeds}")
     args.plans = [plans[e] for e in names]
+    args.groups = None if args.groups is None else [g.strip() for g in args.groups.split(",")]
+    if args.groups is not None:
+        valid = sorted({g for plan in args.plans for g in plan.group_names()})
+        unknown = [g for g in args.groups if g not in valid]
+        if unknown:
+            parser.error(f"--groups {unknown[0]!r}: the groups are {', '.join(valid)}")
     return args
 
 
@@ -430,6 +441,8 @@ def main(argv: Sequence[str] | None = None) -> None:
     for plan in args.plans:
         seeds = args.seeds or plan.seeds
         for name, variants in zip(plan.group_names(), plan.groups):
+            if args.groups is not None and name not in args.groups:
+                continue
             try:
                 config = group_config(plan, args, variants)
             except ConfigError as err:

@@ -134,6 +134,17 @@ def test_tiny_paper_scale_run_writes_the_table_from_raw_metrics(tmp_path, monkey
     before = _read(os.path.join(env_dir, "group2", "timing.json"))
     t2.main(args)
     assert _read(os.path.join(env_dir, "group2", "timing.json")) == before
+    # On a fresh machine (no run directories), --groups retrains one group alone; the other
+    # group's results stay, and its TD3 rows still equal the retrained group's bit for bit.
+    group1_metrics = _read(os.path.join(env_dir, "group1", "metrics.csv"))
+    group2_metrics = _read(os.path.join(env_dir, "group2", "metrics.csv"))
+    shutil.rmtree(work)
+    shutil.rmtree(os.path.join(env_dir, "group2"))
+    t2.main([*args, "--groups", "group2"])
+    assert not os.path.exists(os.path.join(work, "paper", "pendulum", "group1"))
+    assert _read(os.path.join(env_dir, "group1", "metrics.csv")) == group1_metrics
+    assert _read(os.path.join(env_dir, "group2", "metrics.csv")) == group2_metrics
+    assert list(t2.load_results(results, "paper")) == ["pendulum"]
     # TD3 rows that differ between groups (not one seed set) are refused.
     path = os.path.join(env_dir, "group2", "metrics.csv")
     lines = _read(path).splitlines()
@@ -156,6 +167,12 @@ def test_unfinished_group_needs_resume(tmp_path):
 def test_unknown_env_is_refused():
     with pytest.raises(SystemExit):
         t2.parse_args(["--scale", "cpu", "--envs", "hopper"])
+
+
+def test_unknown_group_is_refused_with_the_valid_ones(capsys):
+    with pytest.raises(SystemExit):
+        t2.parse_args(["--envs", "inverted_double_pendulum", "--groups", "group3"])
+    assert "group1, group2" in capsys.readouterr().err
 
 
 def test_exponential_smoothing_known_values():
