@@ -19,13 +19,17 @@ one XLA device:
 
 Prints one JSON document.
 
-    python -m benchmarks.roofline [--batch-sizes 100,256] [--blocks 200] [--repeats 3]
+The update, the training chunk and the matmul program are timed in turn, `--rounds`
+times, and each keeps its best time (`interleaved_best_s`).
+
+    python -m benchmarks.roofline [--batch-sizes 100,256] [--blocks 200] [--rounds 7]
 """
 
 from __future__ import annotations
 
 import argparse
-from collections.abc import Sequence
+import time
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import jax
@@ -112,13 +116,38 @@ def matmul_program(matmuls: Sequence[Matmul], blocks: int):
     return fn, (jnp.float32(0.0),)
 
 
+Program = tuple[Any, tuple[Any, ...], Callable[[Any, tuple[Any, ...]], tuple[Any, ...]] | None]
+
+
+def interleaved_best_s(programs: Sequence[Program], rounds: int) -> list[float]:
+    """The best of `rounds` wall times of each jitted `(fn, args, next_args)`, compile and
+    a warm-up call excluded, timed in turn within each round (A, B, C, A, B, C, …), so that
+    a burst of load on a shared machine slows every program alike instead of one; the best
+    time is the least disturbed. `next_args(output, args)` gives a program's next arguments
+    (required where it donates them)."""
+    compiled, states, best = [], [], []
+    for fn, args, _ in programs:
+        compiled.append(fn.lower(*args).compile())
+        states.append((jax.block_until_ready(compiled[-1](*args)), args))
+        best.append(float("inf"))
+    for _ in range(rounds):
+        for i, (_, _, next_args) in enumerate(programs):
+            output, args = states[i]
+            args = next_args(output, args) if next_args is not None else args
+            start = time.perf_counter()
+            output = jax.block_until_ready(compiled[i](*args))
+            best[i] = min(best[i], time.perf_counter() - start)
+            states[i] = (output, args)
+    return best
+
+
 def _xla_flops(fn: Any, *args: Any) -> float:
     """FLOPs of the compiled `fn(*args)` by XLA's cost analysis."""
     cost = jax.jit(fn).lower(*args).compile().cost_analysis()
     return float((cost[0] if isinstance(cost, list) else cost)["flops"])
 
 
-def measure(config: TrainConfig, variant: str, blocks: int, repeats: int) -> dict[str, Any]:
+def measure(config: TrainConfig, variant: str, blocks: int, rounds: int) -> dict[str, Any]:
     config = config.replace(use_smoothing=variant != "td3")
     setup = trainer.make_setup(config)
     info = setup.info
@@ -146,18 +175,21 @@ def measure(config: TrainConfig, variant: str, blocks: int, repeats: int) -> dic
         )[0],
         donate_argnums=0,
     )
-    update = _common.time_jitted(scanned, (state,), repeats=repeats, next_args=lambda o, _: (o,))
-    update_s = update.median_s / blocks
-
     chunk = jax.jit(lambda s: trainer.train_chunk(setup, s)[0], donate_argnums=0)
-    state = jax.block_until_ready(jax.jit(lambda k: trainer.init(
-        setup, k, make_hyperparams(config, variant)))(jax.random.PRNGKey(0)))  # fmt: skip
-    training = _common.time_jitted(chunk, (state,), repeats=repeats, next_args=lambda o, _: (o,))
-    step_s = training.median_s / config.eval_every  # per env step = per critic update
-
     program, args = matmul_program(needed, blocks)
-    limit = _common.time_jitted(program, args, repeats=repeats)
-    limit_rate = useful * blocks / limit.median_s
+    # The chunk starts from its own copy of the state: the update program donates its one.
+    chunk_state = jax.tree.map(jnp.copy, state)
+    update_s, step_s, limit_s = interleaved_best_s(
+        [
+            (scanned, (state,), lambda o, _: (o,)),
+            (chunk, (chunk_state,), lambda o, _: (o,)),
+            (program, args, None),
+        ],
+        rounds,
+    )
+    update_s /= blocks
+    step_s /= config.eval_every  # per env step = per critic update
+    limit_rate = useful * blocks / limit_s
 
     update_rate = useful / update_s
     training_rate = useful / config.policy_delay / step_s
@@ -181,7 +213,9 @@ def main() -> None:
     parser.add_argument("--batch-sizes", default="100,256")
     parser.add_argument("--variants", default=",".join(VARIANTS))
     parser.add_argument("--blocks", type=int, default=200, help="update blocks per timed call")
-    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument(
+        "--rounds", type=int, default=7, help="timed calls of each program, interleaved"
+    )
     parser.add_argument("--eval-every", type=int, default=1000, help="env steps per chunk")
     parser.add_argument("--out", default=None)
     args = parser.parse_args()
@@ -198,7 +232,7 @@ def main() -> None:
             normalize_reward=False,
         )
         for variant in args.variants.split(","):
-            rows.append(measure(config, variant, args.blocks, args.repeats))
+            rows.append(measure(config, variant, args.blocks, args.rounds))
             print(rows[-1], flush=True)
     _common.emit_json({"benchmark": "roofline", "machine": machine_info(), "rows": rows}, args.out)
 

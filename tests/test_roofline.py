@@ -1,0 +1,54 @@
+"""benchmarks/roofline.py: the FLOP count from the shapes, and one tiny measurement."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from benchmarks import roofline
+from std3_jax.config import TrainConfig
+
+TINY = TrainConfig(
+    env="pendulum",
+    batch_size=8,
+    actor_hidden=(16, 12),
+    critic_hidden=(16, 12),
+    warmup_steps=50,
+    eval_every=20,
+    total_steps=70,
+    normalize_obs=False,
+    normalize_reward=False,
+)
+
+
+def test_mlp_matmuls_of_one_layer_by_hand():
+    # 3 → 4 on 5 rows: forward x·W (5×3·3×4), weight gradient xᵀ·δ (3×5·5×4), and the input
+    # gradient δ·Wᵀ (5×4·4×3) only when the input needs one.
+    assert roofline.mlp_matmuls([3, 4], 5, True, True, False) == [(5, 3, 4), (3, 5, 4)]
+    assert roofline.mlp_matmuls([3, 4], 5, True, True, True) == [(5, 3, 4), (3, 5, 4), (5, 4, 3)]
+    assert roofline.flops([(5, 3, 4)]) == 2 * 5 * 3 * 4
+
+
+def test_std3_update_needs_the_actor_on_twice_the_rows():
+    td3 = roofline.flops(roofline.update_matmuls(TINY, 3, 1, "td3"))
+    std3 = roofline.flops(roofline.update_matmuls(TINY, 3, 1, "std3_c_fix"))
+    actor_pass = roofline.flops(roofline.mlp_matmuls([3, 16, 12, 1], 8, True, True, False))
+    assert std3 - td3 == actor_pass
+
+
+def test_interleaved_best_s_threads_donated_state_and_keeps_the_best():
+    step = jax.jit(lambda x: x + 1.0, donate_argnums=0)
+    plain = jax.jit(lambda x: x * 2.0)
+    times = roofline.interleaved_best_s(
+        [(step, (jnp.zeros(3),), lambda o, _: (o,)), (plain, (jnp.ones(3),), None)], rounds=4
+    )
+    assert len(times) == 2 and all(0.0 < t < 1.0 for t in times)
+
+
+def test_tiny_measurement_counts_no_more_than_xla():
+    variant = "std3_c_fix"
+    row = roofline.measure(TINY, variant, blocks=2, rounds=2)
+    # XLA counts every FLOP the compiled updates do; the matmuls they need are among them.
+    assert row["useful_flops"] <= row["xla_flops"]
+    assert row["useful_flops"] == roofline.flops(roofline.update_matmuls(TINY, 3, 1, variant))
+    assert row["limit_gflops"] > 0 and row["update_fraction"] > 0 and row["env_step_ms"] > 0
