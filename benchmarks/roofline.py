@@ -16,6 +16,12 @@ one XLA device:
   them, replayed from a filled buffer); `training_gflops`: the same FLOPs per env step
   / the measured time of `train_chunk` per env step (env step, buffer insert, sampling and
   updates). Each is also given as a fraction of the limit.
+- `optimizer_block_ms`: the time of the block's parameter work besides the matmuls (the
+  Adam steps and the Polyak updates, `optimizer_program`), which streams every parameter
+  and its two Adam moments through memory; `limit_with_optimizer_gflops` is the limit when
+  that time is added to the matmuls', and `update_fraction_with_optimizer` the update's
+  fraction of it: what is left is the rest of the elementwise work (activations, losses,
+  target noise, sampling).
 
 Prints one JSON document.
 
@@ -34,6 +40,7 @@ from typing import Any
 
 import jax
 import jax.numpy as jnp
+import optax
 
 from std3_jax import trainer
 from std3_jax.config import TrainConfig
@@ -116,6 +123,43 @@ def matmul_program(matmuls: Sequence[Matmul], blocks: int):
     return fn, (jnp.float32(0.0),)
 
 
+def optimizer_program(setup: trainer.TrainSetup, state: trainer.TrainState, blocks: int):
+    """A jitted program of `blocks` × the parameter work of one update block besides its
+    matmuls: `policy_delay` Adam steps on the twin critics, one on the actor, and the two
+    Polyak updates of the targets, with the trainer's own optax transformations (each a
+    pass over every parameter, bound by memory, not by FLOPs). The gradient is a stand-in
+    (1e−3 × the parameters); returns (fn, args), `fn` donating its argument."""
+    tau = jnp.copy(state.hparams.tau)  # its own buffer: the update program donates the state
+
+    def adam_step(optimizer, params, opt_state):
+        grads = jax.tree.map(lambda p: 1e-3 * p, params)
+        updates, opt_state = optimizer.update(grads, opt_state, params)
+        return optax.apply_updates(params, updates), opt_state
+
+    def block(carry, _: None):
+        critic, critic_opt, actor, actor_opt, target_actor, target_critic = carry
+        for _ in range(setup.config.policy_delay):
+            critic, critic_opt = adam_step(setup.critic_optimizer, critic, critic_opt)
+        actor, actor_opt = adam_step(setup.actor_optimizer, actor, actor_opt)
+        target_actor = optax.incremental_update(actor, target_actor, tau)
+        target_critic = optax.incremental_update(critic, target_critic, tau)
+        return (critic, critic_opt, actor, actor_opt, target_actor, target_critic), None
+
+    carry = jax.tree.map(
+        jnp.copy,
+        (
+            state.critic_params,
+            state.critic_opt_state,
+            state.actor_params,
+            state.actor_opt_state,
+            state.target_actor_params,
+            state.target_critic_params,
+        ),
+    )
+    fn = jax.jit(lambda c: jax.lax.scan(block, c, None, length=blocks)[0], donate_argnums=0)
+    return fn, (carry,)
+
+
 Program = tuple[Any, tuple[Any, ...], Callable[[Any, tuple[Any, ...]], tuple[Any, ...]] | None]
 
 
@@ -177,13 +221,15 @@ def measure(config: TrainConfig, variant: str, blocks: int, rounds: int) -> dict
     )
     chunk = jax.jit(lambda s: trainer.train_chunk(setup, s)[0], donate_argnums=0)
     program, args = matmul_program(needed, blocks)
+    optimizer, optimizer_args = optimizer_program(setup, state, blocks)
     # The chunk starts from its own copy of the state: the update program donates its one.
     chunk_state = jax.tree.map(jnp.copy, state)
-    update_s, step_s, limit_s = interleaved_best_s(
+    update_s, step_s, limit_s, optimizer_s = interleaved_best_s(
         [
             (scanned, (state,), lambda o, _: (o,)),
             (chunk, (chunk_state,), lambda o, _: (o,)),
             (program, args, None),
+            (optimizer, optimizer_args, lambda o, _: (o,)),
         ],
         rounds,
     )
@@ -193,6 +239,7 @@ def measure(config: TrainConfig, variant: str, blocks: int, rounds: int) -> dict
 
     update_rate = useful / update_s
     training_rate = useful / config.policy_delay / step_s
+    with_optimizer_rate = useful * blocks / (limit_s + optimizer_s)
     return {
         "variant": variant,
         "batch_size": config.batch_size,
@@ -203,6 +250,9 @@ def measure(config: TrainConfig, variant: str, blocks: int, rounds: int) -> dict
         "update_fraction": round(update_rate / limit_rate, 3),
         "training_gflops": round(training_rate / 1e9, 2),
         "training_fraction": round(training_rate / limit_rate, 3),
+        "optimizer_block_ms": round(optimizer_s / blocks * 1e3, 3),
+        "limit_with_optimizer_gflops": round(with_optimizer_rate / 1e9, 2),
+        "update_fraction_with_optimizer": round(update_rate / with_optimizer_rate, 3),
         "update_block_ms": round(update_s * 1e3, 3),
         "env_step_ms": round(step_s * 1e3, 3),
     }

@@ -52,3 +52,6 @@ def test_tiny_measurement_counts_no_more_than_xla():
     assert row["useful_flops"] <= row["xla_flops"]
     assert row["useful_flops"] == roofline.flops(roofline.update_matmuls(TINY, 3, 1, variant))
     assert row["limit_gflops"] > 0 and row["update_fraction"] > 0 and row["env_step_ms"] > 0
+    # Adding the optimizer's time to the matmuls' can only lower the limit.
+    assert 0 < row["limit_with_optimizer_gflops"] < row["limit_gflops"]
+    assert row["update_fraction_with_optimizer"] > row["update_fraction"]
