@@ -18,6 +18,9 @@ from std3_jax.errors import ConfigError
 from std3_jax.roughness import ROUGHNESS_NORMS
 
 NOISE_TYPES = ("gaussian", "ou")
+# What the warm-up does: uniformly random actions (TD3's and SB3's learning_starts), or the
+# exploration noise alone, a = clip(ε, −1, 1), with the run's noise process (μ not used).
+WARMUP_ACTIONS = ("uniform", "noise")
 
 REGULARIZERS = ("none", "supervised", "contrastive")
 SCHEDULES = ("fixed", "linear", "adaptive")
@@ -35,7 +38,8 @@ class TrainConfig:
     """Everything that defines a training run (SPEC §2); defaults are the paper's TD3.
 
     Step counts are environment steps. `total_steps` includes the `warmup_steps` of
-    uniformly random actions; training then runs in chunks of `eval_every` steps, each
+    random actions (`warmup_actions`: uniform, or the exploration noise ε alone); training
+    then runs in chunks of `eval_every` steps, each
     followed by an evaluation of `eval_episodes` deterministic episodes.
 
     A variant (`variants.VARIANTS`) is a `.replace` of `regularizer`, `schedule` (and, for
@@ -48,6 +52,7 @@ class TrainConfig:
     # --- budget (static)
     total_steps: int = 100_000
     warmup_steps: int = 10_000
+    warmup_actions: str = "uniform"
     eval_every: int = 5_000
     eval_episodes: int = 5
     episode_length: int | None = None  # None: the env's own time limit k_M
@@ -154,6 +159,7 @@ BOOL_FIELDS += ("use_reward_penalty",)
 TUPLE_FIELDS = ("actor_hidden", "critic_hidden")
 CHOICES = {
     "noise_type": NOISE_TYPES,
+    "warmup_actions": WARMUP_ACTIONS,
     "roughness_norm": ROUGHNESS_NORMS,
     "regularizer": REGULARIZERS,
     "schedule": SCHEDULES,

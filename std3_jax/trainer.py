@@ -201,20 +201,29 @@ def env_units(setup: TrainSetup, action: jax.Array) -> jax.Array:
     return to_env_units(action, setup.info.action_low, setup.info.action_high)
 
 
-def explore(setup: TrainSetup, state: TrainState, key: jax.Array) -> tuple[TrainState, jax.Array]:
-    """Behaviour policy β(s) = clip(μ(s) + ε, −1, 1), ε Gaussian or Ornstein-Uhlenbeck.
-
-    Returns the state with the new noise x_t and the agent-unit action.
-    """
+def exploration_noise(
+    setup: TrainSetup, state: TrainState, key: jax.Array, shape: tuple[int, ...]
+) -> tuple[TrainState, jax.Array]:
+    """The next exploration noise ε of shape `shape` (Gaussian, or the OU step from the
+    state's x_t); returns the state holding it as x_{t+1}, and ε."""
     hp = state.hparams
-    mean = setup.actor.apply(state.actor_params, normalized_obs(setup, state, state.env_state.obs))
     if setup.config.noise_type == "ou":
         noise = exploration.ou_noise(
             state.exploration_state, key, hp.exploration_noise, hp.ou_theta
         )
     else:
-        noise = exploration.gaussian_noise(key, mean.shape, hp.exploration_noise)
-    return state.replace(exploration_state=noise), jnp.clip(mean + noise, -1.0, 1.0)
+        noise = exploration.gaussian_noise(key, shape, hp.exploration_noise)
+    return state.replace(exploration_state=noise), noise
+
+
+def explore(setup: TrainSetup, state: TrainState, key: jax.Array) -> tuple[TrainState, jax.Array]:
+    """Behaviour policy β(s) = clip(μ(s) + ε, −1, 1), ε Gaussian or Ornstein-Uhlenbeck.
+
+    Returns the state with the new noise x_t and the agent-unit action.
+    """
+    mean = setup.actor.apply(state.actor_params, normalized_obs(setup, state, state.env_state.obs))
+    state, noise = exploration_noise(setup, state, key, mean.shape)
+    return state, jnp.clip(mean + noise, -1.0, 1.0)
 
 
 def reward_penalty(setup: TrainSetup, state: TrainState, action: jax.Array) -> jax.Array:
@@ -353,12 +362,18 @@ def init(setup: TrainSetup, key: jax.Array, hparams: HyperParams) -> TrainState:
 
 
 def warmup(setup: TrainSetup, state: TrainState, key: jax.Array) -> TrainState:
-    """`warmup_steps` uniformly random actions, as its own scan (no per-seed `lax.cond`)."""
+    """`warmup_steps` random actions, as its own scan (no per-seed `lax.cond`): uniform in
+    [−1, 1], or with `warmup_actions="noise"` the exploration noise alone, clip(ε, −1, 1)
+    (an OU process then runs on into training, reset at each episode end)."""
     num_envs = setup.config.num_envs
     shape = (setup.info.action_size,) if num_envs == 1 else (num_envs, setup.info.action_size)
 
     def warmup_step(state: TrainState, key: jax.Array) -> tuple[TrainState, None]:
-        action = jax.random.uniform(key, shape, minval=-1.0, maxval=1.0)
+        if setup.config.warmup_actions == "noise":
+            state, noise = exploration_noise(setup, state, key, shape)
+            action = jnp.clip(noise, -1.0, 1.0)
+        else:
+            action = jax.random.uniform(key, shape, minval=-1.0, maxval=1.0)
         return env_step(setup, state, action), None
 
     keys = jax.random.split(key, setup.config.warmup_steps // num_envs)
@@ -604,7 +619,7 @@ def make_train(config: TrainConfig) -> Trainer:
     Returns:
       `Trainer` of pure, vmappable functions:
         - `init(key, hparams)`: networks, optimisers, buffer, then the warm-up scan of
-          `warmup_steps` uniformly random actions;
+          `warmup_steps` random actions (`warmup_actions`);
         - `train_chunk(state)`: `eval_every` env steps, each with one critic update, and an
           actor + target update every `policy_delay` steps (TD3);
         - `evaluate(state, key)`: `eval_episodes` deterministic episodes, eq. (7); the

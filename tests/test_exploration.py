@@ -6,9 +6,11 @@ import chex
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 from std3_jax import exploration, trainer
-from std3_jax.config import TrainConfig
+from std3_jax.config import TrainConfig, validate
+from std3_jax.errors import ConfigError
 from std3_jax.variants import make_hyperparams
 
 
@@ -156,3 +158,49 @@ def test_trainer_env_step_resets_the_ou_state_at_an_episode_end():
             np.testing.assert_array_equal(state.exploration_state, x)  # carried over
         np.testing.assert_array_equal(state.prev_action, action)
     assert int(state.env_steps) == 5 + 7
+
+
+def _warmup_keys(config):
+    # trainer.init splits its key into (key, actor, critic, env, warm-up), and the warm-up
+    # scan splits its key into one per step.
+    warmup_key = jax.random.split(jax.random.PRNGKey(0), 5)[4]
+    return jax.random.split(warmup_key, config.warmup_steps)
+
+
+@pytest.mark.parametrize("noise_type", ["ou", "gaussian"])
+def test_noise_warmup_stores_the_noise_alone(noise_type):
+    config = _config(noise_type).replace(warmup_actions="noise")
+    setup = trainer.make_setup(config)
+    state = jax.jit(lambda key: trainer.init(setup, key, make_hyperparams(config, "td3")))(
+        jax.random.PRNGKey(0)
+    )
+    # The reference: the noise process by hand, reset where the 3-step episode ends (after
+    # warm-up step 2); μ plays no part.
+    x, expected = np.zeros(1), []
+    for step, key in enumerate(_warmup_keys(config)):
+        white = np.asarray(jax.random.normal(key, (1,)), np.float64)
+        x = x * (1 - 0.15 * 0.01) + 0.5 * 0.1 * white if noise_type == "ou" else 0.5 * white
+        expected.append(np.clip(x, -1.0, 1.0))
+        if step == 2:
+            x = np.zeros(1)
+    stored = np.asarray(state.buffer.data.action[: config.warmup_steps], np.float64)
+    np.testing.assert_allclose(stored, np.array(expected), rtol=1e-5, atol=1e-7)
+    if noise_type == "ou":  # the process runs on into training from its last value
+        np.testing.assert_allclose(state.exploration_state, x, rtol=1e-5, atol=1e-7)
+
+
+def test_uniform_warmup_is_unchanged_by_the_noise_process():
+    stored = {}
+    for noise_type in ("ou", "gaussian"):
+        setup, state = _setup_and_state(noise_type)
+        stored[noise_type] = np.asarray(state.buffer.data.action[:5])
+        np.testing.assert_array_equal(state.exploration_state, 0.0)
+    np.testing.assert_array_equal(stored["ou"], stored["gaussian"])
+    keys = _warmup_keys(_config("ou"))
+    uniform = [np.asarray(jax.random.uniform(k, (1,), minval=-1.0, maxval=1.0)) for k in keys]
+    np.testing.assert_array_equal(stored["ou"], np.array(uniform))
+
+
+def test_an_unknown_warmup_is_refused_with_the_choices():
+    with pytest.raises(ConfigError, match="warmup_actions must be one of uniform, noise"):
+        validate(_config("ou").replace(warmup_actions="ou"))
