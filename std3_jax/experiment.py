@@ -423,7 +423,8 @@ def _run(
         if stop.requested:
             raise _stopped(stop, run_dir, store, spec)
         if state is None:
-            log_line(f"warm-up: {config.warmup_steps} random steps × {num_runs} runs …")
+            kind = "random" if config.warmup_actions == "uniform" else "exploration-noise"
+            log_line(f"warm-up: {config.warmup_steps} {kind} steps × {num_runs} runs …")
             state = wait(lambda: jax.block_until_ready(vmapped_init(keys, hparams)))
         log_line("compiling the training program …")
         t_compile = time.time()
