@@ -94,6 +94,8 @@ SCALES: dict[str, dict[str, EnvPlan]] = {
             EnvPlan("pendulum", "quick", seeds=5, changes={"total_steps": 50_000}),
             EnvPlan("inverted_pendulum_swingup", "quick", seeds=3, groups=_SPLIT),
             EnvPlan("inverted_double_pendulum", "quick", seeds=3, groups=_SPLIT),
+            # Group 1 (no thresholds) first: its TD3 calibrates group 2's adaptive band.
+            EnvPlan("mountain_car_continuous", "quick", seeds=3, groups=_SPLIT),
         )
     },
     "paper": {
