@@ -85,6 +85,13 @@ _SPLIT = (
     ("td3", "std3_c_lin", "std3_s_adapt", "std3_c_adapt"),
 )
 
+# Three groups of three (TD3 in each), for an env whose groups of four take too long.
+_SPLIT3 = (
+    ("td3", "std3_s_fix", "std3_s_lin"),
+    ("td3", "std3_c_fix", "std3_c_lin"),
+    ("td3", "std3_s_adapt", "std3_c_adapt"),
+)
+
 SCALES: dict[str, dict[str, EnvPlan]] = {
     "cpu": {
         plan.env: plan
@@ -94,8 +101,9 @@ SCALES: dict[str, dict[str, EnvPlan]] = {
             EnvPlan("pendulum", "quick", seeds=5, changes={"total_steps": 50_000}),
             EnvPlan("inverted_pendulum_swingup", "quick", seeds=3, groups=_SPLIT),
             EnvPlan("inverted_double_pendulum", "quick", seeds=3, groups=_SPLIT),
-            # Group 1 (no thresholds) first: its TD3 calibrates group 2's adaptive band.
-            EnvPlan("mountain_car_continuous", "quick", seeds=3, groups=_SPLIT),
+            # Three groups of three, about 35 min each; the adaptive ones last, so that
+            # group 1's TD3 calibrates their band (presets.TD3_ROUGHNESS).
+            EnvPlan("mountain_car_continuous", "quick", seeds=3, groups=_SPLIT3),
         )
     },
     "paper": {
