@@ -12,8 +12,9 @@
 Per env, the seven variants × seeds train as one compiled program (`experiment.run`, the
 program of `python -m std3_jax.train`), in `--work/SCALE/ENV/GROUP`. Where one program would
 take longer than a working period, an env's plan splits the variants into groups, each with
-TD3 and the same seeds (TD3's rows must then agree bit for bit across groups; they are
-checked). When a group finishes, its raw `metrics.csv`, `config.json` and `summary.json`
+TD3 and the same seeds (TD3's rows must then agree bit for bit across the groups trained on
+one machine; they are checked. A group trained on another machine, whose XLA CPU code may
+round differently, is compared with its own TD3, and the table says so). When a group finishes, its raw `metrics.csv`, `config.json` and `summary.json`
 are copied to `--results/SCALE/ENV/GROUP/` with a `timing.json` (wall time, machine), and
 `--results/table2[_SCALE].md|.json` are rewritten from every result there.
 
@@ -213,18 +214,34 @@ def relative_cells(env_summary: Mapping[str, Any]) -> dict[str, dict[str, tuple[
     }
 
 
+def _machine_key(timing: Mapping[str, Any] | None) -> tuple[Any, ...] | None:
+    """What makes two groups' programs round alike: the CPU, the platform, JAX."""
+    machine = (timing or {}).get("machine")
+    if not machine:
+        return None
+    return tuple(machine.get(k) for k in ("processor", "machine", "platform", "jax"))
+
+
 def load_env_results(env_dir: str) -> dict[str, Any] | None:
-    """The merged metrics rows, seeds, total steps and timings of one env's results, or
-    None when a group is missing. TD3's rows must be equal in every group."""
-    groups = sorted(d for d in os.listdir(env_dir) if os.path.isdir(os.path.join(env_dir, d)))
+    """The merged metrics rows, seeds, total steps, timings and groups of one env's results,
+    or None when a group is missing.
+
+    TD3's rows must be equal in every group trained on the same machine (one seed set). On
+    another machine XLA's CPU code may round differently (groups of the double pendulum
+    trained on an Intel Xeon and on an AMD EPYC differ from the first evaluation on), so
+    there they may differ, and `td3_per_group` is set: each group's variants are then
+    compared with that group's own TD3 (`build_table`). The merged rows hold the first
+    group's TD3."""
+    names = sorted(d for d in os.listdir(env_dir) if os.path.isdir(os.path.join(env_dir, d)))
     rows: list[dict[str, Any]] = []
-    td3_rows: list[dict[str, Any]] | None = None
+    groups: list[dict[str, Any]] = []
     seeds: tuple[int, ...] | None = None
     total_steps = None
     timings = {}
     config = None
-    for group in groups:
-        path = os.path.join(env_dir, group)
+    td3_per_group = False
+    for name in names:
+        path = os.path.join(env_dir, name)
         group_dir = RunDir(path)
         spec = group_dir.read_spec()
         config = spec.config
@@ -232,17 +249,31 @@ def load_env_results(env_dir: str) -> dict[str, Any] | None:
             seeds, total_steps = spec.seeds, spec.config.total_steps
         elif spec.seeds != seeds or spec.config.total_steps != total_steps:
             raise ValueError(f"{path}: seeds or total_steps differ from the env's other groups")
-        group_rows = group_dir.read_metrics()
-        mine = [r for r in group_rows if r["variant"] == "td3"]
-        if td3_rows is None:
-            td3_rows = mine
-        elif mine != td3_rows:
-            raise ValueError(f"{path}: TD3's rows differ from the first group's (not one seed set)")
-        rows.extend(r for r in group_rows if r["variant"] != "td3" or mine is td3_rows)
+        timing = None
         timing_path = os.path.join(path, "timing.json")
         if os.path.exists(timing_path):
             with open(timing_path) as f:
-                timings[group] = json.load(f)
+                timing = timings[name] = json.load(f)
+        group_rows = group_dir.read_metrics()
+        mine = [r for r in group_rows if r["variant"] == "td3"]
+        if groups and mine != groups[0]["td3_rows"]:
+            first, here = _machine_key(groups[0]["timing"]), _machine_key(timing)
+            if first is None or here is None or first == here:
+                raise ValueError(
+                    f"{path}: TD3's rows differ from the first group's, on the same machine "
+                    "(not one seed set)"
+                )
+            td3_per_group = True
+        rows.extend(r for r in group_rows if r["variant"] != "td3" or not groups)
+        groups.append(
+            {
+                "name": name,
+                "variants": spec.variant_names,
+                "rows": group_rows,
+                "td3_rows": mine,
+                "timing": timing,
+            }
+        )
     if not rows or config is None:
         return None
     present = {r["variant"] for r in rows}
@@ -253,7 +284,30 @@ def load_env_results(env_dir: str) -> dict[str, Any] | None:
         "total_steps": total_steps,
         "config": config,
         "timings": timings,
+        "groups": groups,
+        "td3_per_group": td3_per_group,
     }
+
+
+def env_summary_of(loaded: Mapping[str, Any], best: int, last: float) -> dict[str, Any]:
+    """`summary.summarize` of one env's `load_env_results`: of the merged rows, or, where
+    TD3 differs between groups, of each group on its own (each variant against its own
+    group's TD3; TD3's cells from the first group)."""
+    seeds, total_steps = loaded["seeds"], loaded["total_steps"]
+    if not loaded["td3_per_group"]:
+        return summary.summarize(loaded["rows"], loaded["variants"], seeds, total_steps, best, last)
+    merged: dict[str, Any] | None = None
+    for group in loaded["groups"]:
+        variants = [v for v in ALL_VARIANTS if v in group["variants"]]
+        mine = summary.summarize(group["rows"], variants, seeds, total_steps, best, last)
+        if merged is None:
+            merged = dict(mine, variants=dict(mine["variants"]), td3_by_group={})
+        else:
+            merged["variants"].update((v, s) for v, s in mine["variants"].items() if v != "td3")
+        merged["td3_by_group"][group["name"]] = mine["variants"]["td3"]
+    assert merged is not None
+    merged["variants"] = {v: merged["variants"][v] for v in ALL_VARIANTS if v in merged["variants"]}
+    return merged
 
 
 def _cell(mean: float, std: float, bold: bool) -> str:
@@ -276,9 +330,7 @@ def build_table(results: Mapping[str, Mapping[str, Any]], scale: str) -> tuple[s
     complete: dict[str, dict[str, dict[str, tuple[float, float]]]] = {}
     for env, loaded in results.items():
         best, last = summary.default_protocol(env)
-        env_summary = summary.summarize(
-            loaded["rows"], loaded["variants"], loaded["seeds"], loaded["total_steps"], best, last
-        )
+        env_summary = env_summary_of(loaded, best, last)
         cells = relative_cells(env_summary)
         config: TrainConfig = loaded["config"]
         report["envs"][env] = {
@@ -294,6 +346,12 @@ def build_table(results: Mapping[str, Mapping[str, Any]], scale: str) -> tuple[s
             "summary": env_summary["variants"],
             "timings": loaded["timings"],
         }
+        if loaded["td3_per_group"]:
+            report["envs"][env]["td3_by_group"] = env_summary["td3_by_group"]
+            report["envs"][env]["machines"] = {
+                name: (t.get("machine") or {}).get("processor")
+                for name, t in sorted(loaded["timings"].items())
+            }
         if len(loaded["variants"]) == len(ALL_VARIANTS):
             complete[env] = cells
     report["best_counts"] = best_counts(complete)
@@ -333,8 +391,19 @@ def _markdown(report: dict[str, Any], complete: Mapping[str, Any]) -> str:
                 if v in paper:
                     text += f" *(paper {paper[v][0]:+.2f} ± {paper[v][1]:.2f})*"
                 row.append(text)
-            lines.append(f"| {env} | " + " | ".join(row) + " |")
+            mark = " †" if "td3_by_group" in entry else ""
+            lines.append(f"| {env}{mark} | " + " | ".join(row) + " |")
         lines.append("")
+    for env, entry in report["envs"].items():
+        if "td3_by_group" in entry:
+            machines = "; ".join(f"{g}: {m}" for g, m in entry["machines"].items())
+            lines += [
+                f"† {env}: its groups were trained on different machines ({machines}), whose",
+                "XLA CPU code rounds differently, so TD3 differs between them; each group's",
+                "variants are compared with the TD3 of their own group (TD3's cells: the first",
+                "group's).",
+                "",
+            ]
     counts, paper_counts = report["best_counts"], report["paper_best_counts"]
 
     def count(v: str, c: Mapping[str, int]) -> str:

@@ -151,8 +151,32 @@ def test_tiny_paper_scale_run_writes_the_table_from_raw_metrics(tmp_path, monkey
     header, first = lines[0].split(","), lines[1].split(",")
     first[header.index("eval_return")] = "0.0"
     pathlib.Path(path).write_text("\n".join([lines[0], ",".join(first), *lines[2:]]) + "\n")
-    with pytest.raises(ValueError, match="TD3's rows differ"):
+    with pytest.raises(ValueError, match="TD3's rows differ from the first group's, on the same"):
         t2.load_results(results, "paper")
+    # Trained on another machine (where XLA's CPU code may round differently), group 2 may
+    # differ; its variants are then compared with its own TD3.
+    timing_path = os.path.join(env_dir, "group2", "timing.json")
+    timing = json.loads(_read(timing_path))
+    timing["machine"]["processor"] = "another CPU"
+    pathlib.Path(timing_path).write_text(json.dumps(timing))
+    loaded = t2.load_results(results, "paper")["pendulum"]
+    assert loaded["td3_per_group"]
+    t2.write_table(results, "paper")
+    entry = json.loads(_read(os.path.join(results, "table2_paper.json")))["envs"]["pendulum"]
+    assert set(entry["td3_by_group"]) == {"group1", "group2"}
+    assert entry["machines"]["group2"] == "another CPU"
+    group2 = read_metrics(path)
+    own = summary.summarize(group2, ["td3", *t2._SPLIT[1][1:]], [0, 1], 400, 5, 0.2)
+    for v in t2._SPLIT[1][1:]:
+        mean, std = entry["relative"]["performance"][v]
+        assert mean == pytest.approx(own["variants"][v]["reward_per_step_change_pct"])
+    for v in t2._SPLIT[0]:  # group 1's cells, TD3's among them, stay as they were
+        assert entry["relative"]["roughness"][v][0] == pytest.approx(
+            recomputed["variants"][v]["roughness_change_pct"]
+        )
+    assert "† pendulum: its groups were trained on different machines" in _read(
+        os.path.join(results, "table2_paper.md")
+    )
 
 
 def test_unfinished_group_needs_resume(tmp_path):
