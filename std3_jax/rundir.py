@@ -51,7 +51,7 @@ SCHEMA_VERSION = 1
 STATE_LAYOUT = 2
 # Fields added after STATE_LAYOUT 2, left out of the fingerprint at these defaults so that
 # the checkpoints of earlier runs (which trained with them) still resume.
-FINGERPRINT_DEFAULTS = {"num_envs": 1, "updates_per_step": 1}
+FINGERPRINT_DEFAULTS = {"num_envs": 1, "updates_per_step": 1, "warmup_actions": "uniform"}
 CONFIG_FILE = "config.json"
 METRICS_FILE = "metrics.csv"
 SUMMARY_FILE = "summary.json"

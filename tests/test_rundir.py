@@ -1,13 +1,14 @@
 """RunDir: config.json round trip and schema migration, metrics rows, the new-run checks."""
 
+import hashlib
 import json
 import os
 
 import pytest
 
-from std3_jax.config import TrainConfig
+from std3_jax.config import TrainConfig, to_dict
 from std3_jax.errors import RunDirError
-from std3_jax.rundir import METRIC_COLUMNS, RunDir, RunSpec
+from std3_jax.rundir import METRIC_COLUMNS, STATE_LAYOUT, RunDir, RunSpec
 from std3_jax.variants import parse_variants
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -57,6 +58,17 @@ def test_fingerprint_ignores_total_steps_only():
     longer = _spec(total_steps=30_000, warmup_steps=10_000, eval_every=500)
     other = _spec(total_steps=20_000, warmup_steps=10_000, eval_every=500, gamma=0.9)
     assert base.fingerprint() == longer.fingerprint() != other.fingerprint()
+    # A field added later leaves the fingerprint of its default as before it existed (so
+    # older checkpoints still resume), and changes it otherwise.
+    noise = _spec(total_steps=20_000, warmup_steps=10_000, eval_every=500, warmup_actions="noise")
+    assert noise.fingerprint() != base.fingerprint()
+    payload = json.dumps(
+        {"config": {k: v for k, v in to_dict(base.config).items() if k not in (
+            "total_steps", "num_envs", "updates_per_step", "warmup_actions")},
+         "runs": base.runs, "env": base.env, "state_layout": STATE_LAYOUT},
+        sort_keys=True, default=str,
+    )  # fmt: skip
+    assert base.fingerprint() == hashlib.sha256(payload.encode()).hexdigest()[:16]
 
 
 def test_schema_0_run_directory_is_read_with_its_renamed_field():
