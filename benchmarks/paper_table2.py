@@ -14,8 +14,9 @@ program of `python -m std3_jax.train`), in `--work/SCALE/ENV/GROUP`. Where one p
 take longer than a working period, an env's plan splits the variants into groups, each with
 TD3 and the same seeds (TD3's rows must then agree bit for bit across the groups trained on
 one machine; they are checked. A group trained on another machine, whose XLA CPU code may
-round differently, is compared with its own TD3, and the table says so). When a group finishes, its raw `metrics.csv`, `config.json` and `summary.json`
-are copied to `--results/SCALE/ENV/GROUP/` with a `timing.json` (wall time, machine), and
+round differently, is compared with its own TD3, and the table says so). When a group
+finishes, its raw `metrics.csv`, `config.json` and `summary.json` are copied to
+`--results/SCALE/ENV/GROUP/` with a `timing.json` (wall time, machine), and
 `--results/table2[_SCALE].md|.json` are rewritten from every result there.
 
 The table follows the paper's (sec. 5, Table 2): per seed, the B best evaluations by reward
