@@ -16,14 +16,15 @@ import os
 import numpy as np
 import orbax.checkpoint as ocp
 
-from std3_jax.rundir import RunDir
+from std3_jax.rundir import CHECKPOINT_DIR, RunDir
 
 
 def terminations(run_dir: str) -> dict[str, object]:
-    """{"step": the checkpoint's env steps, "runs": [{label, seed, terminations, stored}]}."""
+    """{"run_dir", "checkpoint": the latest checkpoint's chunk, "runs": [{label, seed,
+    terminations, stored}]}, one row per run of the spec, in its order."""
     directory = RunDir(run_dir)
     spec = directory.read_spec()
-    checkpoints = os.path.join(os.path.abspath(run_dir), "checkpoints")
+    checkpoints = os.path.join(os.path.abspath(run_dir), CHECKPOINT_DIR)
     steps = sorted(int(s) for s in os.listdir(checkpoints) if s.isdigit())
     if not steps:
         raise SystemExit(f"error: {run_dir} has no checkpoint")

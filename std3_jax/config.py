@@ -39,8 +39,8 @@ class TrainConfig:
 
     Step counts are environment steps. `total_steps` includes the `warmup_steps` of
     random actions (`warmup_actions`: uniform, or the exploration noise ε alone); training
-    then runs in chunks of `eval_every` steps, each
-    followed by an evaluation of `eval_episodes` deterministic episodes.
+    then runs in chunks of `eval_every` steps, each followed by an evaluation of
+    `eval_episodes` deterministic episodes.
 
     A variant (`variants.VARIANTS`) is a `.replace` of `regularizer`, `schedule` (and, for
     TD3, `fix_weight`). The three `use_*` switches decide what is compiled; a non-zero

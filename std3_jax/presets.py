@@ -101,15 +101,15 @@ _QUICK: dict[str, dict[str, Any]] = {
     "pendulum": dict(total_steps=25_000, warmup_steps=10_000, eval_every=500),
     "inverted_pendulum_swingup": dict(total_steps=100_000, warmup_steps=5_000, eval_every=5_000),
     "inverted_double_pendulum": dict(total_steps=100_000, warmup_steps=5_000, eval_every=5_000),
-    # 60 overtaking episodes, 6 of them warm-up, one evaluation episode after each: the budget
-    # of results/RESULTS.md's Fig. 2 run (td3 and std3_s_lin × 3 seeds in 31.3 min on 2 CPU
-    # cores; s̃ −0.026 against −5·10⁻⁷, no collisions).
     # 50 warm-up episodes of the OU noise alone (uniform actions reach the goal in 0.15 % of
     # episodes, the OU process in 8.5 %; a μ learned from a goal-free buffer stops the OU
     # process from finding it: results/RESULTS.md), then 50 000 training steps.
     "mountain_car_continuous": dict(
         total_steps=100_000, warmup_steps=50_000, warmup_actions="noise", eval_every=2_500
     ),
+    # 60 overtaking episodes, 6 of them warm-up, one evaluation episode after each: the budget
+    # of results/RESULTS.md's Fig. 2 run (td3 and std3_s_lin × 3 seeds in 31.3 min on 2 CPU
+    # cores; s̃ −0.026 against −5·10⁻⁷, no collisions).
     "highway_overtaking": dict(total_steps=60 * 600, warmup_steps=6 * 600, eval_every=600),
     "highway_overtaking_safe": dict(total_steps=60 * 600, warmup_steps=6 * 600, eval_every=600),
 }
