@@ -85,6 +85,9 @@ TD3_ROUGHNESS: dict[str, float] = {
     "inverted_pendulum_swingup": 0.104,  # ± 0.112 at 100 000 steps → ρ_M 0.052, ρ_m 0.047
     # ± 0.113 at 100 000 steps, generalized backend → ρ_M 0.052, ρ_m 0.047
     "inverted_double_pendulum": 0.104,
+    # ± 0.0020 at 100 000 steps (50 000 of them OU warm-up), table 2's group 1 → ρ_M 0.0034,
+    # ρ_m 0.0031
+    "mountain_car_continuous": 0.00683,
 }
 
 

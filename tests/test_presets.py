@@ -51,16 +51,20 @@ def test_quick_preset_is_a_smaller_valid_budget(env: str) -> None:
 
 
 @pytest.mark.parametrize(
-    "env, expected",
-    [("pendulum", (0.17, 0.19)), ("inverted_pendulum_swingup", (0.047, 0.052))],
+    "env, expected, paper_rho_max",
+    [
+        ("pendulum", (0.17, 0.19), 0.1),
+        ("inverted_pendulum_swingup", (0.047, 0.052), 0.1),
+        ("mountain_car_continuous", (0.0031, 0.0034), 0.005),
+    ],
 )
-def test_quick_thresholds_are_calibrated_on_td3s_roughness(env, expected) -> None:
+def test_quick_thresholds_are_calibrated_on_td3s_roughness(env, expected, paper_rho_max) -> None:
     quick = presets.preset(env, "quick")
     assert (quick.rho_min, quick.rho_max) == expected
     # sec. 5.2: ρ_M about half of TD3's roughness, ρ_m about 90 % of ρ_M.
     assert quick.rho_max == pytest.approx(presets.TD3_ROUGHNESS[env] / 2, rel=0.05)
     assert quick.rho_min == pytest.approx(0.9 * quick.rho_max, rel=0.05)
-    assert presets.preset(env, "paper").rho_max == 0.1  # the paper's Table 1 stays
+    assert presets.preset(env, "paper").rho_max == paper_rho_max  # the paper's Table 1 stays
 
 
 def test_calibration_rejects_a_non_positive_roughness() -> None:
