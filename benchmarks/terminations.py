@@ -2,7 +2,8 @@
 
 On mountain car a termination is reaching the goal; on the pendulums it is a fall. The
 count is read from the latest checkpoint's buffer (every transition since the start while
-the buffer has not wrapped), so it includes the warm-up:
+the buffer has not wrapped), so it includes the warm-up; `in_warmup` counts the warm-up's
+own (the buffer's first transitions), None once the buffer has wrapped over them:
 
     python -m benchmarks.terminations runs/mountain_car_continuous [--json]
 """
@@ -21,7 +22,7 @@ from std3_jax.rundir import CHECKPOINT_DIR, RunDir
 
 def terminations(run_dir: str) -> dict[str, object]:
     """{"run_dir", "checkpoint": the latest checkpoint's chunk, "runs": [{label, seed,
-    terminations, stored}]}, one row per run of the spec, in its order."""
+    terminations, in_warmup, stored}]}, one row per run of the spec, in its order."""
     directory = RunDir(run_dir)
     spec = directory.read_spec()
     checkpoints = os.path.join(os.path.abspath(run_dir), CHECKPOINT_DIR)
@@ -32,10 +33,18 @@ def terminations(run_dir: str) -> dict[str, object]:
     buffer = tree["buffer"]
     terminated = np.asarray(buffer["data"]["terminated"])
     stored = np.asarray(buffer["size"])
+    capacity = terminated.shape[1]
+    config = spec.config
+    warmup = config.warmup_steps // config.num_envs * config.num_envs  # the warm-up's transitions
     rows = []
     for i, (label, seed) in enumerate(spec.runs):
-        count = int(terminated[i, : int(stored[i])].sum())
-        rows.append({"label": label, "seed": seed, "terminations": count, "stored": int(stored[i])})
+        size = int(stored[i])
+        in_warmup = int(terminated[i, :warmup].sum()) if size < capacity else None
+        count = int(terminated[i, :size].sum())
+        rows.append(
+            {"label": label, "seed": seed, "terminations": count, "in_warmup": in_warmup,
+             "stored": size}
+        )  # fmt: skip
     return {"run_dir": run_dir, "checkpoint": steps[-1], "runs": rows}
 
 
@@ -49,8 +58,9 @@ def main() -> None:
         print(json.dumps(report, indent=2))
         return
     for row in report["runs"]:
-        print(f"{row['label']:<32} seed {row['seed']}: {row['terminations']} terminations "
-              f"in {row['stored']} stored transitions")  # fmt: skip
+        warmup = "" if row["in_warmup"] is None else f" ({row['in_warmup']} in the warm-up)"
+        print(f"{row['label']:<32} seed {row['seed']}: {row['terminations']} terminations"
+              f"{warmup} in {row['stored']} stored transitions")  # fmt: skip
 
 
 if __name__ == "__main__":
