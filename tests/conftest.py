@@ -6,7 +6,11 @@ Most tests compile the same small programs; with the cache each compiles once.
 import os
 import tempfile
 
-import jax
+# The suite runs on two pytest-xdist workers: on a GPU machine neither may take 75 % of its
+# memory up front.
+os.environ.setdefault("XLA_PYTHON_CLIENT_PREALLOCATE", "false")
+
+import jax  # noqa: E402
 
 jax.config.update(
     "jax_compilation_cache_dir",

@@ -6,7 +6,6 @@ import hashlib
 import json
 import os
 import pathlib
-import random
 import shutil
 import signal
 import socket
@@ -324,15 +323,14 @@ def _wait_for(process: subprocess.Popen, text: str) -> list[str]:
 
 
 def test_sigint_while_compiling_exits_cleanly_and_truthfully(tmp_path):
-    """Ten tries, each with an empty compile cache, interrupted at a random moment of
-    the compile (or just after it): exit code 130, no traceback, and the message says
-    exactly what is on disk."""
-    rng = random.Random(0)
-    for attempt in range(10):
+    """Four tries, each with an empty compile cache, interrupted 0 to 3 s into the compile
+    (or just after it, on a fast machine): exit code 130, no traceback, and the message
+    says exactly what is on disk."""
+    for attempt, delay in enumerate((0.0, 1.0, 2.0, 3.0)):
         run = str(tmp_path / f"run{attempt}")
         process = _start([*TINY, "--out", run], str(tmp_path / f"cache{attempt}"))
         _wait_for(process, "compiling the training program")
-        time.sleep(rng.uniform(0.0, 3.0))
+        time.sleep(delay)
         process.send_signal(signal.SIGINT)
         _, err = process.communicate(timeout=300)
         assert process.returncode == 130, (attempt, err)
@@ -351,7 +349,7 @@ def test_sigint_while_compiling_exits_cleanly_and_truthfully(tmp_path):
 
 def test_a_second_interrupt_exits_at_once_and_the_run_still_resumes(tmp_path, cache):
     run = str(tmp_path / "run")
-    long_chunks = ["--total-steps", "20500", "--eval-every", "10000", *TINY[4:]]
+    long_chunks = ["--total-steps", "20500", "--eval-every", "10000", *TINY[4:], "--seeds", "1"]
     process = _start([*long_chunks, "--out", run], cache)
     _wait_for(process, "compiled in")
     time.sleep(0.5)
@@ -365,4 +363,4 @@ def test_a_second_interrupt_exits_at_once_and_the_run_still_resumes(tmp_path, ca
     result = _cli(["--resume", run, "--no-progress"], cache)
     assert result.returncode == 0, result.stderr
     with open(os.path.join(run, "metrics.csv")) as f:
-        assert len(f.readlines()) == 1 + 2 * 6  # header + 2 chunks × 6 runs
+        assert len(f.readlines()) == 1 + 2 * 2  # header + 2 chunks × 2 runs

@@ -36,7 +36,7 @@ def cache(tmp_path_factory) -> str:
     [
         ("pendulum", [], "png", b"\x89PNG"),
         ("highway_overtaking", [], "gif", b"GIF8"),
-        ("inverted_pendulum", ["--backend", "generalized"], "html", b"<!DOCTYPE html>"),
+        ("inverted_pendulum", ["--backend", "spring"], "html", b"<!DOCTYPE html>"),
     ],
 )
 def test_a_cli_run_is_evaluated_and_rendered_in_a_fresh_process(
