@@ -225,7 +225,8 @@ def _machine_key(timing: Mapping[str, Any] | None) -> tuple[Any, ...] | None:
 
 def load_env_results(env_dir: str) -> dict[str, Any] | None:
     """The merged metrics rows, seeds, total steps, timings and groups of one env's results,
-    or None when a group is missing.
+    and the config of the group that trains the adaptive variants, or None when a group is
+    missing.
 
     TD3's rows must be equal in every group trained on the same machine (one seed set). On
     another machine XLA's CPU code may round differently (groups of the double pendulum
@@ -273,10 +274,14 @@ def load_env_results(env_dir: str) -> dict[str, Any] | None:
                 "rows": group_rows,
                 "td3_rows": mine,
                 "timing": timing,
+                "config": spec.config,
             }
         )
     if not rows or config is None:
         return None
+    # The table's ρ_m, ρ_M and the adaptive figure's band are those the adaptive variants ran
+    # with: a group trained before the band was calibrated holds the preset's old one.
+    config = next((g["config"] for g in groups if set(ADAPTIVE) & set(g["variants"])), config)
     present = {r["variant"] for r in rows}
     return {
         "rows": rows,
