@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import time
 
 import jax
 import jax.numpy as jnp
@@ -73,14 +72,13 @@ def main() -> None:
 
     rows = []
     for placement in PLACEMENTS:
-        s = place(placement)
-        compiled = jax.jit(blocks, donate_argnums=0).lower(s).compile()
-        s = jax.block_until_ready(compiled(s))
-        best = float("inf")
-        for _ in range(5):
-            start = time.perf_counter()
-            s = jax.block_until_ready(compiled(s))
-            best = min(best, time.perf_counter() - start)
+        timing = _common.time_jitted(
+            jax.jit(blocks, donate_argnums=0),
+            (place(placement),),
+            repeats=5,
+            next_args=lambda output, _: (output,),  # the donated state, threaded through
+        )
+        best = timing.best_s
         rows.append({"placement": placement, "update_block_ms": round(best / args.blocks * 1e3, 3)})
         print(rows[-1], flush=True)
     report = {"benchmark": "twin_split", "batch_size": args.batch_size, "machine": machine_info()}
