@@ -240,13 +240,11 @@ def load_env_results(env_dir: str) -> dict[str, Any] | None:
     seeds: tuple[int, ...] | None = None
     total_steps = None
     timings = {}
-    config = None
     td3_per_group = False
     for name in names:
         path = os.path.join(env_dir, name)
         group_dir = RunDir(path)
         spec = group_dir.read_spec()
-        config = spec.config
         if seeds is None:
             seeds, total_steps = spec.seeds, spec.config.total_steps
         elif spec.seeds != seeds or spec.config.total_steps != total_steps:
@@ -277,11 +275,12 @@ def load_env_results(env_dir: str) -> dict[str, Any] | None:
                 "config": spec.config,
             }
         )
-    if not rows or config is None:
+    if not rows:
         return None
     # The table's ρ_m, ρ_M and the adaptive figure's band are those the adaptive variants ran
     # with: a group trained before the band was calibrated holds the preset's old one.
-    config = next((g["config"] for g in groups if set(ADAPTIVE) & set(g["variants"])), config)
+    adaptive = (g["config"] for g in groups if set(ADAPTIVE) & set(g["variants"]))
+    config = next(adaptive, groups[-1]["config"])
     present = {r["variant"] for r in rows}
     return {
         "rows": rows,
