@@ -4,6 +4,8 @@ import jax
 import jax.numpy as jnp
 from brax.envs.base import Env, State
 
+import envs
+
 
 class CounterEnv(Env):
     """Terminates when the counter reaches `terminate_at` (0 = never). The start value is
@@ -60,3 +62,14 @@ class ClippingEnv(CounterEnv):
         executed = jnp.clip(action, -self.limit, self.limit)
         stepped = super().step(state, action)
         return stepped.replace(info={**state.info, "executed_action": executed})
+
+
+def register_counter_envs() -> None:
+    """Register `counter_terminates` (terminates every 3rd step, time limit 10) and
+    `counter_truncates` (never terminates, time limit 4) for tests that train on them."""
+    envs.register(
+        "counter_terminates", envs.EnvSpec("counter_env:CounterEnv", 10, (("terminate_at", 3),))
+    )
+    envs.register(
+        "counter_truncates", envs.EnvSpec("counter_env:CounterEnv", 4, (("terminate_at", 0),))
+    )

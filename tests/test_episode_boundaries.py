@@ -3,6 +3,7 @@
 import jax
 import numpy as np
 import pytest
+from counter_env import register_counter_envs
 
 import envs
 from envs.wrappers import FreshAutoResetWrapper
@@ -13,12 +14,7 @@ from std3_jax.variants import make_hyperparams
 
 @pytest.fixture(scope="module", autouse=True)
 def counter_envs():
-    envs.register(
-        "counter_terminates", envs.EnvSpec("counter_env:CounterEnv", 10, (("terminate_at", 3),))
-    )
-    envs.register(
-        "counter_truncates", envs.EnvSpec("counter_env:CounterEnv", 4, (("terminate_at", 0),))
-    )
+    register_counter_envs()
 
 
 def _tiny_trainer_state(env_name, warmup_steps, eval_episodes):

@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-import envs
+from counter_env import register_counter_envs
+
 from benchmarks import terminations
 from std3_jax import experiment
 from std3_jax.config import TrainConfig
@@ -35,9 +36,7 @@ def test_counts_per_run_from_the_latest_checkpoint(tmp_path):
 
 
 def test_known_counts_on_an_env_that_terminates_every_third_step(tmp_path):
-    envs.register(
-        "counter_terminates", envs.EnvSpec("counter_env:CounterEnv", 10, (("terminate_at", 3),))
-    )
+    register_counter_envs()
     config = TrainConfig(
         env="counter_terminates",
         total_steps=40,
