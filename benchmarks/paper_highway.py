@@ -3,6 +3,7 @@
     nohup python -m benchmarks.paper_highway --scale cpu --commit > hw.log 2>&1 &
     python -m benchmarks.paper_highway --scale cpu --resume --commit   # after an interruption
     python -m benchmarks.paper_highway --scale cpu --figures-only      # from committed results
+    python -m benchmarks.paper_highway --scale cpu --pieces driving_td3  # one piece only
 
 Pieces, each one compiled program (`experiment.run`) in `--work/SCALE/PIECE`, resumable,
 their raw `metrics.csv`, `config.json`, `summary.json` and `timing.json` copied to
@@ -282,6 +283,11 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     parser.add_argument(
         "--seeds", type=int, default=None, help="seeds per variant (default: scale)"
     )
+    parser.add_argument(
+        "--pieces",
+        default=None,
+        help="comma-separated pieces to train, within --figures (default: all of them)",
+    )
     parser.add_argument("--total-steps", type=int, default=None, help="override every budget")
     parser.add_argument("--episodes", type=int, default=10, help="Fig. 2 episodes per seed")
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
@@ -299,7 +305,18 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
         parser.error(f"--seeds must be >= 1, got {args.seeds}")
     if args.episodes < 1:
         parser.error(f"--episodes must be >= 1, got {args.episodes}")
-    args.pieces = [p for p in PIECES if p.figure in figures]
+    pieces = [p for p in PIECES if p.figure in figures]
+    if args.pieces is not None:
+        names = [n.strip() for n in args.pieces.split(",") if n.strip()]
+        valid = [p.name for p in pieces]
+        unknown = [n for n in names if n not in valid]
+        if not names or unknown:
+            parser.error(
+                f"--pieces {(unknown or [args.pieces])[0]!r} is not a piece of --figures "
+                f"{args.figures}: {', '.join(valid)}"
+            )
+        pieces = [p for p in pieces if p.name in names]
+    args.pieces = pieces
     return args
 
 

@@ -74,3 +74,11 @@ def test_bad_arguments_are_refused():
         hw.parse_args(["--figures", "fig3"])
     with pytest.raises(SystemExit):
         hw.parse_args(["--episodes", "0"])
+    with pytest.raises(SystemExit, match="2"):
+        hw.parse_args(["--figures", "fig2", "--pieces", "driving_td3"])  # a fig6 piece
+
+
+def test_pieces_selects_within_the_figures():
+    assert [p.name for p in hw.parse_args([]).pieces] == [p.name for p in hw.PIECES]
+    args = hw.parse_args(["--pieces", "driving_lin, driving_td3"])
+    assert [p.name for p in args.pieces] == ["driving_td3", "driving_lin"]  # PIECES' order
