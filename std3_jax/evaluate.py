@@ -49,24 +49,6 @@ def render_kind(env_name: str) -> str:
     return "html" if get_spec(env_name).backends else "png"
 
 
-def check_choice(spec: Any, variant: str | None, seed: int | None) -> tuple[str, int]:
-    """The (label, seed) to load; a wrong one is an error listing what the run has."""
-    from std3_jax.errors import ConfigError
-
-    if variant is None:
-        if len(spec.labels) != 1:
-            raise ConfigError(
-                f"the run has several variants; pass --variant, one of: {', '.join(spec.labels)}"
-            )
-        variant = spec.labels[0]
-    if variant not in spec.labels:
-        raise ConfigError(f"no variant {variant!r} in the run; it has: {', '.join(spec.labels)}")
-    seed = spec.seeds[0] if seed is None else seed
-    if seed not in spec.seeds:
-        raise ConfigError(f"no seed {seed} in the run; its seeds are {list(spec.seeds)}")
-    return variant, seed
-
-
 def rollout(env: Any, policy: Any, key: Any, length: int) -> tuple[Any, Any]:
     """One episode: the stacked states (up to the first done) and executed actions."""
     import jax
@@ -138,13 +120,13 @@ def _main(args: argparse.Namespace) -> int:
 
     from std3_jax import roughness, runtime
     from std3_jax.evaluation import make_episode_runner
-    from std3_jax.policy import load_policy
+    from std3_jax.policy import choose_run, load_policy
     from std3_jax.rundir import RunDir
     from std3_jax.trainer import make_env
 
     runtime.enable_compilation_cache()
     spec = RunDir(args.run_dir).read_spec()
-    variant, seed = check_choice(spec, args.variant, args.seed)
+    variant, seed = choose_run(spec, args.variant, args.seed)
     config = spec.config
     if args.render:
         check_render_path(args.render, config.env)  # before anything compiles

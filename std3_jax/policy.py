@@ -3,15 +3,35 @@
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import Any
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
 from std3_jax import normalization
-from std3_jax.errors import RunDirError
+from std3_jax.errors import ConfigError
 from std3_jax.networks import Actor, to_env_units
 from std3_jax.rundir import RunDir
+
+
+def choose_run(spec: Any, variant: str | None, seed: int | None) -> tuple[str, int]:
+    """The (label, seed) of one run of a run directory's `spec` (`RunDir.read_spec`):
+    `variant` may be omitted when the run has one, `seed` for its first seed. A choice the
+    run does not have is a `ConfigError` that lists what it has."""
+    if variant is None:
+        if len(spec.labels) != 1:
+            raise ConfigError(
+                "the run has several variants; pass --variant (variant= in Python), one of: "
+                + ", ".join(spec.labels)
+            )
+        variant = spec.labels[0]
+    if variant not in spec.labels:
+        raise ConfigError(f"no variant {variant!r} in the run; it has: {', '.join(spec.labels)}")
+    seed = spec.seeds[0] if seed is None else seed
+    if seed not in spec.seeds:
+        raise ConfigError(f"no seed {seed} in the run; its seeds are {list(spec.seeds)}")
+    return variant, seed
 
 
 def load_policy(
@@ -30,17 +50,12 @@ def load_policy(
       variant: which variant, or in a sweep which variant at which point, by its label
         (`std3_s_lin[lin_max_weight=0.4]`); may be omitted when the run has only one.
       seed: which seed of that variant.
+
+    A variant or seed the run does not have raises a `ConfigError` naming what it has.
     """
     directory = RunDir(run_dir)
     spec = directory.read_spec()
-    runs = spec.runs
-    if variant is None:
-        if len(spec.labels) != 1:
-            raise RunDirError(f"run has several variants {spec.labels}; pass variant=")
-        variant = spec.labels[0]
-    if (variant, seed) not in runs:
-        raise RunDirError(f"no run ({variant!r}, seed {seed}) in {run_dir}; runs are {runs}")
-    index = runs.index((variant, seed))
+    index = spec.runs.index(choose_run(spec, variant, seed))
     tree = directory.load_policy_tree()
     pick = lambda x: jnp.asarray(np.asarray(x)[index])  # noqa: E731
     params = jax.tree.map(pick, tree["actor_params"])

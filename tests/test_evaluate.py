@@ -65,7 +65,7 @@ def test_a_cli_run_is_evaluated_and_rendered_in_a_fresh_process(
                 "no variant 'std3_s_lin' in the run; it has: td3, std3_c_fix",
             ),
             (["--variant", "td3", "--seed", "7"], "no seed 7 in the run; its seeds are [0, 1]"),
-            ([], "several variants; pass --variant, one of: td3, std3_c_fix"),
+            ([], "several variants; pass --variant (variant= in Python), one of: td3, std3_c_fix"),
             (["--variant", "td3", "--render", "x.gif"], "writes a .png file"),
         ]:
             failed = _run("std3_jax.evaluate", [run, *bad], cache, devices=1)
