@@ -13,6 +13,7 @@ import pytest
 
 from std3_jax import experiment, load_policy, schedules, trainer
 from std3_jax.config import TrainConfig
+from std3_jax.errors import ConfigError
 from std3_jax.rundir import RunDir
 from std3_jax.trainer import make_train, make_train_fn
 from std3_jax.variants import SCHEDULE_ADAPTIVE, VARIANTS, make_hyperparams, stack
@@ -212,7 +213,7 @@ def test_outputs_and_policy(tmp_path):
     actions = policy(jnp.ones((7, 3)))
     chex.assert_shape(actions, (7, 1))
     assert np.all(np.abs(np.asarray(actions)) <= 2.0)
-    with pytest.raises(ValueError, match="no run"):
+    with pytest.raises(ConfigError, match=r"no seed 5 in the run; its seeds are \[0\]"):
         load_policy(out, "std3_c_fix", 5)
 
 
