@@ -14,7 +14,9 @@ program of `python -m std3_jax.train`), in `--work/SCALE/ENV/GROUP`. Where one p
 take longer than a working period, an env's plan splits the variants into groups, each with
 TD3 and the same seeds (TD3's rows must then agree bit for bit across the groups trained on
 one machine; they are checked. A group trained on another machine, whose XLA CPU code may
-round differently, is compared with its own TD3, and the table says so). When a group
+round differently, is compared with its own TD3, and the table says so). A plan's reruns
+are groups trained last whose variants' rows replace the earlier groups' in the table (the
+pendulum's adaptive pair, rerun with the band calibrated at the table's budget). When a group
 finishes, its raw `metrics.csv`, `config.json` and `summary.json` are copied to
 `--results/SCALE/ENV/GROUP/` with a `timing.json` (wall time, machine), and
 `--results/table2[_SCALE].md|.json` are rewritten from every result there.
@@ -43,7 +45,7 @@ import sys
 from collections.abc import Mapping, Sequence
 from typing import Any
 
-from std3_jax import plots, summary
+from std3_jax import plots, presets, summary
 from std3_jax.config import TrainConfig
 from std3_jax.errors import ConfigError
 from std3_jax.rundir import RunDir, write_atomic
@@ -61,24 +63,53 @@ ADAPTIVE = ("std3_s_adapt", "std3_c_adapt")
 
 
 @dataclasses.dataclass(frozen=True)
+class Rerun:
+    """A group trained after an env's groups whose variants' rows replace theirs in the
+    table (TD3's stay the first group's): for a change that needs only some variants
+    retrained, such as an adaptive band calibrated after the first groups ran. The replaced
+    groups' raw results stay under `--results`; the table says which rows were replaced."""
+
+    name: str
+    variants: tuple[str, ...]
+    changes: Mapping[str, Any]
+    reason: str
+
+
+@dataclasses.dataclass(frozen=True)
 class EnvPlan:
-    """How one env of a scale is trained: preset, changes on top of it, seeds, groups."""
+    """How one env of a scale is trained: preset, changes on top of it, seeds, groups, and
+    reruns that replace some of the groups' variants."""
 
     env: str
     preset: str
     seeds: int
     changes: Mapping[str, Any] = dataclasses.field(default_factory=dict)
     groups: tuple[tuple[str, ...], ...] = (ALL_VARIANTS,)
+    reruns: tuple[Rerun, ...] = ()
 
     def __post_init__(self) -> None:
         covered = {v for group in self.groups for v in group}
         if covered != set(ALL_VARIANTS) or any(g[0] != "td3" for g in self.groups):
             raise ValueError(f"{self.env}: groups must cover the seven variants, td3 first")
+        for rerun in self.reruns:
+            v = rerun.variants
+            if len(v) < 2 or v[0] != "td3" or not set(v) <= set(ALL_VARIANTS):
+                raise ValueError(f"{self.env}: rerun {rerun.name!r} must be td3 and variants")
+        names = self.group_names()
+        if len(set(names)) != len(names):
+            raise ValueError(f"{self.env}: group names must differ: {', '.join(names)}")
 
     def group_names(self) -> list[str]:
-        return (
+        """Every group's name, the reruns' last (in the order they are trained)."""
+        return [name for name, _, _ in self.trained_groups()]
+
+    def trained_groups(self) -> list[tuple[str, tuple[str, ...], Mapping[str, Any]]]:
+        """(name, variants, changes) of every group in training order, the reruns last."""
+        base = (
             ["all"] if len(self.groups) == 1 else [f"group{i + 1}" for i in range(len(self.groups))]
         )
+        trained = [(n, g, self.changes) for n, g in zip(base, self.groups)]
+        return trained + [(r.name, r.variants, {**self.changes, **r.changes}) for r in self.reruns]
 
 
 # Two groups of four (TD3 in both): each about half the env's wall time.
@@ -94,13 +125,32 @@ _SPLIT3 = (
     ("td3", "std3_s_adapt", "std3_c_adapt"),
 )
 
+# Sec. 5.2's rule applied to TD3's pooled ρ̃ at the pendulum table's own 50 000 steps,
+# 0.207 ± 0.214 (group all, 5 seeds). Group all ran with the quick preset's band, which was
+# calibrated at 25 000 steps on older code; the rerun trains the adaptive pair with this one.
+PENDULUM_TD3_ROUGHNESS = 0.207
+_PENDULUM_BAND = presets.calibrated_thresholds(PENDULUM_TD3_ROUGHNESS)  # (0.09, 0.1)
+
 SCALES: dict[str, dict[str, EnvPlan]] = {
     "cpu": {
         plan.env: plan
         for plan in (
             # 50 000 steps: at the quick preset's 25 000, S,fix and S,lin are still behind
             # TD3 when training ends (results/RESULTS.md, "The supervised variants").
-            EnvPlan("pendulum", "quick", seeds=5, changes={"total_steps": 50_000}),
+            EnvPlan(
+                "pendulum",
+                "quick",
+                seeds=5,
+                changes={"total_steps": 50_000},
+                reruns=(
+                    Rerun(
+                        "adaptive",
+                        ("td3", *ADAPTIVE),
+                        dict(zip(("rho_min", "rho_max"), _PENDULUM_BAND)),
+                        "band recalibrated at the table's 50 000 steps",
+                    ),
+                ),
+            ),
             EnvPlan("inverted_pendulum_swingup", "quick", seeds=3, groups=_SPLIT),
             EnvPlan("inverted_double_pendulum", "quick", seeds=3, groups=_SPLIT),
             # Three groups of three, about 35 min each; the adaptive ones last, so that
@@ -223,19 +273,23 @@ def _machine_key(timing: Mapping[str, Any] | None) -> tuple[Any, ...] | None:
     return tuple(machine.get(k) for k in ("processor", "machine", "platform", "jax"))
 
 
-def load_env_results(env_dir: str) -> dict[str, Any] | None:
+def load_env_results(env_dir: str, plan: EnvPlan | None = None) -> dict[str, Any] | None:
     """The merged metrics rows, seeds, total steps, timings and groups of one env's results,
-    and the config of the group that trains the adaptive variants, or None when a group is
-    missing.
+    and the config of the group whose adaptive variants the table shows, or None when there
+    are none.
+
+    Groups load in the plan's training order (others after, by name). Each variant's rows
+    come from the last group that trained it, so a rerun replaces the earlier groups' rows
+    of its variants (`replaced` says which); TD3's come from the first group.
 
     TD3's rows must be equal in every group trained on the same machine (one seed set). On
     another machine XLA's CPU code may round differently (groups of the double pendulum
     trained on an Intel Xeon and on an AMD EPYC differ from the first evaluation on), so
     there they may differ, and `td3_per_group` is set: each group's variants are then
-    compared with that group's own TD3 (`build_table`). The merged rows hold the first
-    group's TD3."""
-    names = sorted(d for d in os.listdir(env_dir) if os.path.isdir(os.path.join(env_dir, d)))
-    rows: list[dict[str, Any]] = []
+    compared with that group's own TD3 (`build_table`)."""
+    present = sorted(d for d in os.listdir(env_dir) if os.path.isdir(os.path.join(env_dir, d)))
+    planned = plan.group_names() if plan is not None else []
+    names = [n for n in planned if n in present] + [n for n in present if n not in planned]
     groups: list[dict[str, Any]] = []
     seeds: tuple[int, ...] | None = None
     total_steps = None
@@ -264,7 +318,6 @@ def load_env_results(env_dir: str) -> dict[str, Any] | None:
                     "(not one seed set)"
                 )
             td3_per_group = True
-        rows.extend(r for r in group_rows if r["variant"] != "td3" or not groups)
         groups.append(
             {
                 "name": name,
@@ -275,22 +328,44 @@ def load_env_results(env_dir: str) -> dict[str, Any] | None:
                 "config": spec.config,
             }
         )
-    if not rows:
+    if not groups:
         return None
-    # The table's ρ_m, ρ_M and the adaptive figure's band are those the adaptive variants ran
-    # with: a group trained before the band was calibrated holds the preset's old one.
-    adaptive = (g["config"] for g in groups if set(ADAPTIVE) & set(g["variants"]))
-    config = next(adaptive, groups[-1]["config"])
-    present = {r["variant"] for r in rows}
+    owner = {"td3": groups[0]["name"]}
+    replaced: dict[str, dict[str, Any]] = {}
+    for group in groups:
+        for v in group["variants"]:
+            if v == "td3":
+                continue
+            if v in owner:
+                entry = replaced.setdefault(group["name"], {"variants": [], "groups": []})
+                entry["variants"].append(v)
+                if owner[v] not in entry["groups"]:
+                    entry["groups"].append(owner[v])
+            owner[v] = group["name"]
+    reasons = {r.name: r.reason for r in (plan.reruns if plan is not None else ())}
+    for name, entry in replaced.items():
+        entry["reason"] = reasons.get(name, "")
+    for group in groups:
+        group["owns"] = [v for v in group["variants"] if owner.get(v) == group["name"]]
+        if "td3" not in group["owns"]:  # each group's own TD3, for `td3_per_group`
+            group["owns"].insert(0, "td3")
+    rows = [r for g in groups for r in g["rows"] if owner.get(r["variant"]) == g["name"]]
+    # The table's ρ_m, ρ_M and the adaptive figure's band are those the adaptive variants
+    # shown ran with (the latest group's of them): a group trained before the band was
+    # calibrated holds an older one.
+    shown = {owner[v] for v in ADAPTIVE if v in owner}
+    config = [g for g in groups if g["name"] in shown or not shown][-1]["config"]
+    trained = {r["variant"] for r in rows}
     return {
         "rows": rows,
-        "variants": [v for v in ALL_VARIANTS if v in present],
+        "variants": [v for v in ALL_VARIANTS if v in trained],
         "seeds": seeds,
         "total_steps": total_steps,
         "config": config,
         "timings": timings,
         "groups": groups,
         "td3_per_group": td3_per_group,
+        "replaced": replaced,
     }
 
 
@@ -303,7 +378,7 @@ def env_summary_of(loaded: Mapping[str, Any], best: int, last: float) -> dict[st
         return summary.summarize(loaded["rows"], loaded["variants"], seeds, total_steps, best, last)
     merged: dict[str, Any] | None = None
     for group in loaded["groups"]:
-        variants = [v for v in ALL_VARIANTS if v in group["variants"]]
+        variants = [v for v in ALL_VARIANTS if v in group["owns"]]
         mine = summary.summarize(group["rows"], variants, seeds, total_steps, best, last)
         if merged is None:
             merged = dict(mine, variants=dict(mine["variants"]), td3_by_group={})
@@ -325,7 +400,8 @@ def load_results(results_dir: str, scale: str) -> dict[str, dict[str, Any]]:
     `results_dir/scale` (other directories there, such as the highway's, are not Table 2's)."""
     scale_dir = os.path.join(results_dir, scale)
     envs = sorted(e for e in SCALES[scale] if os.path.isdir(os.path.join(scale_dir, e)))
-    loaded = {env: load_env_results(os.path.join(scale_dir, env)) for env in envs}
+    plans = SCALES[scale]
+    loaded = {env: load_env_results(os.path.join(scale_dir, env), plans[env]) for env in envs}
     return {env: results for env, results in loaded.items() if results is not None}
 
 
@@ -351,6 +427,8 @@ def build_table(results: Mapping[str, Mapping[str, Any]], scale: str) -> tuple[s
             "summary": env_summary["variants"],
             "timings": loaded["timings"],
         }
+        if loaded["replaced"]:
+            report["envs"][env]["replaced"] = loaded["replaced"]
         if loaded["td3_per_group"]:
             report["envs"][env]["td3_by_group"] = env_summary["td3_by_group"]
             report["envs"][env]["machines"] = {
@@ -396,7 +474,7 @@ def _markdown(report: dict[str, Any], complete: Mapping[str, Any]) -> str:
                 if v in paper:
                     text += f" *(paper {paper[v][0]:+.2f} ± {paper[v][1]:.2f})*"
                 row.append(text)
-            mark = " †" if "td3_by_group" in entry else ""
+            mark = (" †" if "td3_by_group" in entry else "") + (" ‡" if "replaced" in entry else "")
             lines.append(f"| {env}{mark} | " + " | ".join(row) + " |")
         lines.append("")
     for env, entry in report["envs"].items():
@@ -407,6 +485,14 @@ def _markdown(report: dict[str, Any], complete: Mapping[str, Any]) -> str:
                 "XLA CPU code rounds differently, so TD3 differs between them; each group's",
                 "variants are compared with the TD3 of their own group (TD3's cells: the first",
                 "group's).",
+                "",
+            ]
+        for name, replaced in entry.get("replaced", {}).items():
+            why = f" ({replaced['reason']})" if replaced["reason"] else ""
+            lines += [
+                f"‡ {env}: {', '.join(replaced['variants'])} are group {name}'s{why}; they",
+                f"replace the rows of group {', '.join(replaced['groups'])}, whose raw results",
+                f"stay under `results/{report['scale']}/{env}/`.",
                 "",
             ]
     counts, paper_counts = report["best_counts"], report["paper_best_counts"]
@@ -465,13 +551,18 @@ def write_table(results_dir: str, scale: str) -> list[str]:
 
 
 # ----- training -----------------------------------------------------------------------------
-def group_config(plan: EnvPlan, args: argparse.Namespace, variants: Sequence[str]) -> TrainConfig:
+def group_config(
+    plan: EnvPlan,
+    args: argparse.Namespace,
+    variants: Sequence[str],
+    changes: Mapping[str, Any],
+) -> TrainConfig:
     return _common.build_config(
         plan.env,
         args.set,
         preset=plan.preset,
         total_steps=args.total_steps,
-        changes=plan.changes,
+        changes=changes,
         variants=",".join(variants),
     )
 
@@ -524,11 +615,11 @@ def main(argv: Sequence[str] | None = None) -> None:
     jobs = []
     for plan in args.plans:
         seeds = args.seeds or plan.seeds
-        for name, variants in zip(plan.group_names(), plan.groups):
+        for name, variants, changes in plan.trained_groups():
             if args.groups is not None and name not in args.groups:
                 continue
             try:
-                config = group_config(plan, args, variants)
+                config = group_config(plan, args, variants, changes)
             except ConfigError as err:
                 sys.exit(f"error: {plan.env}: {err}")
             work = os.path.join(args.work, args.scale, plan.env, name)

@@ -204,3 +204,57 @@ def test_exponential_smoothing_known_values():
 
     out = exponential_smoothing(np.array([[0.0, 10.0, 10.0]]), alpha=0.1)
     np.testing.assert_allclose(out, [[0.0, 1.0, 1.9]])
+
+
+def test_a_rerun_replaces_its_variants_rows_and_band_in_the_table(tmp_path, monkeypatch):
+    rerun = t2.Rerun(
+        "adaptive",
+        ("td3", "std3_c_adapt"),
+        {"rho_min": 0.01, "rho_max": 0.02, "adapt_init_weight": 0.5},
+        "a new band",
+    )
+    plan = t2.EnvPlan("pendulum", "paper", seeds=2, reruns=(rerun,))
+    assert plan.group_names() == ["all", "adaptive"]
+    monkeypatch.setitem(t2.SCALES["paper"], "pendulum", plan)
+    work, results = str(tmp_path / "work"), str(tmp_path / "results")
+    args = ["--scale", "paper", "--envs", "pendulum", "--total-steps", "400", *TINY]
+    t2.main([*args, "--work", work, "--results", results])
+    env_dir = os.path.join(results, "paper", "pendulum")
+    assert sorted(os.listdir(env_dir)) == ["adaptive", "all"]
+    first = read_metrics(os.path.join(env_dir, "all", "metrics.csv"))
+    again = read_metrics(os.path.join(env_dir, "adaptive", "metrics.csv"))
+    # Same machine, same seeds: the rerun's TD3 is the first group's bit for bit, and the
+    # rerun's changes (its λ_0 and band) changed what its adaptive variant did.
+    assert [r for r in again if r["variant"] == "td3"] == [
+        r for r in first if r["variant"] == "td3"
+    ]
+    c_adapt = [r for r in again if r["variant"] == "std3_c_adapt"]
+    assert c_adapt != [r for r in first if r["variant"] == "std3_c_adapt"]
+    entry = json.loads(_read(os.path.join(results, "table2_paper.json")))["envs"]["pendulum"]
+    assert (entry["rho_min"], entry["rho_max"]) == (0.01, 0.02)
+    assert entry["replaced"] == {
+        "adaptive": {"variants": ["std3_c_adapt"], "groups": ["all"], "reason": "a new band"}
+    }
+    rows = [r for r in first if r["variant"] != "std3_c_adapt"] + c_adapt
+    recomputed = summary.summarize(rows, t2.ALL_VARIANTS, [0, 1], 400, 5, 0.2)
+    for v in t2.ALL_VARIANTS:
+        mean, _ = entry["relative"]["roughness"][v]
+        assert mean == pytest.approx(recomputed["variants"][v]["roughness_change_pct"])
+    markdown = _read(os.path.join(results, "table2_paper.md"))
+    assert "| pendulum ‡ |" in markdown
+    assert "‡ pendulum: std3_c_adapt are group adaptive's (a new band); they" in markdown
+
+
+def test_rerun_groups_are_checked_and_can_be_chosen():
+    bad = t2.Rerun("again", ("std3_c_adapt",), {}, "")
+    with pytest.raises(ValueError, match="td3 and variants"):
+        t2.EnvPlan("pendulum", "quick", 1, reruns=(bad,))
+    clash = t2.Rerun("all", ("td3", "std3_c_adapt"), {}, "")
+    with pytest.raises(ValueError, match="names must differ"):
+        t2.EnvPlan("pendulum", "quick", 1, reruns=(clash,))
+    args = t2.parse_args(["--envs", "pendulum", "--groups", "adaptive"])
+    assert args.groups == ["adaptive"]
+    ((_, variants, changes),) = [g for g in args.plans[0].trained_groups() if g[0] == "adaptive"]
+    assert variants == ("td3", *t2.ADAPTIVE)
+    assert (changes["rho_min"], changes["rho_max"]) == (0.09, 0.1)
+    assert changes["total_steps"] == 50_000
