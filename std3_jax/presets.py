@@ -81,7 +81,9 @@ _NORMALIZATION = {
 # is TD3's pooled ρ̃ under the summary protocol (best 5 evaluations in the last 20 %), seeds
 # 0-2. The paper's Table 1 values stay in the `paper` preset: they are for its dynamics.
 TD3_ROUGHNESS: dict[str, float] = {
-    "pendulum": 0.372,  # ± 0.160, the README default run (25 000 steps) → ρ_M 0.19, ρ_m 0.17
+    # ± 0.227, the README default run (25 000 steps) → ρ_M 0.12, ρ_m 0.11. (0.372 ± 0.160 on
+    # the code before dbe0ee8 and ec845b0, which round differently, gave (0.17, 0.19).)
+    "pendulum": 0.241,
     "inverted_pendulum_swingup": 0.104,  # ± 0.112 at 100 000 steps → ρ_M 0.052, ρ_m 0.047
     # ± 0.113 at 100 000 steps, generalized backend → ρ_M 0.052, ρ_m 0.047
     "inverted_double_pendulum": 0.104,

@@ -53,7 +53,7 @@ def test_quick_preset_is_a_smaller_valid_budget(env: str) -> None:
 @pytest.mark.parametrize(
     "env, expected, paper_rho_max",
     [
-        ("pendulum", (0.17, 0.19), 0.1),
+        ("pendulum", (0.11, 0.12), 0.1),
         ("inverted_pendulum_swingup", (0.047, 0.052), 0.1),
         ("mountain_car_continuous", (0.0031, 0.0034), 0.005),
     ],
