@@ -101,16 +101,9 @@ class Scale:
 SCALES = {
     # The paper (sec. 5.1, 5.3): 300 episodes, one evaluation episode after each, 5 seeds.
     "paper": Scale("paper", 5, {}),
-    # A first CPU budget, not yet measured to show the effect: 60 overtaking episodes
-    # (smoothing from episode 40), 20 driving episodes (from episode 7), 3 seeds.
-    "cpu": Scale(
-        "paper",
-        3,
-        {
-            "highway_overtaking_safe": dict(total_steps=60 * 600, warmup_steps=6 * 600),
-            "highway_driving": dict(total_steps=20 * 5000, warmup_steps=2 * 5000),
-        },
-    ),
+    # The quick preset's highway budgets, 3 seeds: 60 overtaking episodes (smoothing from
+    # episode 40) and 20 driving episodes (from episode 7), measured in results/RESULTS.md.
+    "cpu": Scale("quick", 3, {}),
 }
 
 

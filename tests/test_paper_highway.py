@@ -82,3 +82,16 @@ def test_pieces_selects_within_the_figures():
     assert [p.name for p in hw.parse_args([]).pieces] == [p.name for p in hw.PIECES]
     args = hw.parse_args(["--pieces", "driving_lin, driving_td3"])
     assert [p.name for p in args.pieces] == ["driving_td3", "driving_lin"]  # PIECES' order
+
+
+RESULTS = os.path.join(os.path.dirname(__file__), os.pardir, "results", "cpu", "highway")
+
+
+@pytest.mark.parametrize("piece", hw.PIECES, ids=lambda p: p.name)
+def test_the_cpu_scale_is_the_config_of_its_committed_results(piece):
+    """`--scale cpu` (the quick preset) still builds the config each committed piece ran."""
+    path = os.path.join(RESULTS, piece.name)
+    if not os.path.exists(os.path.join(path, "config.json")):
+        pytest.skip(f"{piece.name} has no committed results yet")
+    committed = RunDir(path).read_spec().config
+    assert hw.piece_config(piece, hw.parse_args(["--scale", "cpu"])) == committed

@@ -94,17 +94,14 @@ def test_highway_paper_preset_is_sections_5_1_and_5_3(env, episode, f_p1) -> Non
     assert config.eval_episodes == 1 and config.f_p1 == f_p1
 
 
-def test_highway_quick_preset_is_the_measured_fig2_budget() -> None:
-    """The overtaking quick preset is the config of the committed CPU-scale Fig. 2 run."""
-    import json
-    import os
-
-    path = os.path.join(
-        os.path.dirname(__file__), "..", "results", "cpu", "highway", "overtaking", "config.json"
-    )
-    with open(path) as f:
-        measured = json.load(f)["config"]
-    for env in ("highway_overtaking", "highway_overtaking_safe"):
-        quick = presets.preset(env, "quick")
-        for key in ("total_steps", "warmup_steps", "eval_every", "eval_episodes", "f_p1"):
-            assert getattr(quick, key) == measured[key], (env, key)
+@pytest.mark.parametrize(
+    "env, episode",
+    [("highway_overtaking", 600), ("highway_overtaking_safe", 600), ("highway_driving", 5000)],
+)
+def test_highway_quick_preset_is_whole_episodes_with_an_evaluation_after_each(env, episode):
+    """The measured CPU budgets (tests/test_paper_highway.py checks them against the
+    committed runs' configs)."""
+    quick = presets.preset(env, "quick")
+    assert quick.total_steps % episode == 0 and quick.warmup_steps % episode == 0
+    assert quick.eval_every == episode and quick.eval_episodes == 1
+    assert quick.total_steps < presets.preset(env, "paper").total_steps
