@@ -130,3 +130,18 @@ def emit_json(report: Any, out: str | None = None, indent: int = 2) -> None:
     print(json.dumps(report, indent=indent), flush=True)
     if out:
         write_json(report, out, indent)
+
+
+def split_names(text: str) -> list[str]:
+    """The names of a comma-separated argument, stripped, empty ones dropped."""
+    return [item.strip() for item in text.split(",") if item.strip()]
+
+
+def choose_names(text: str, valid: Sequence[str], flag: str) -> list[str]:
+    """The names of a comma-separated argument, each one of `valid`; a `ValueError` that
+    lists the valid names for an unknown one or for none at all."""
+    names = split_names(text)
+    unknown = [n for n in names if n not in valid] or ([] if names else [text])
+    if unknown:
+        raise ValueError(f"{flag} {unknown[0]!r}: the valid ones are {', '.join(valid)}")
+    return names

@@ -39,10 +39,6 @@ BRAX_NAMES = (*envs.registry.BRAX_NAMES, "inverted_pendulum_swingup")
 JAX_NAMES = ("mountain_car_continuous", "pendulum")  # pure-JAX, no physics backend
 
 
-def _csv(text: str) -> list[str]:
-    return [item.strip() for item in text.split(",") if item.strip()]
-
-
 def measure(
     name: str,
     backend: str | None,
@@ -185,9 +181,11 @@ def fastest(results: list[dict[str, Any]]) -> dict[str, dict[str, str]]:
 
 def main(argv: list[str] | None = None) -> dict[str, Any]:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--envs", type=_csv, default=list(BRAX_NAMES + JAX_NAMES))
-    parser.add_argument("--backends", type=_csv, default=list(BACKENDS))
-    parser.add_argument("--num-envs", type=lambda s: [int(x) for x in _csv(s)], default=[1, 64])
+    parser.add_argument("--envs", type=_common.split_names, default=list(BRAX_NAMES + JAX_NAMES))
+    parser.add_argument("--backends", type=_common.split_names, default=list(BACKENDS))
+    parser.add_argument(
+        "--num-envs", type=lambda s: [int(x) for x in _common.split_names(s)], default=[1, 64]
+    )
     parser.add_argument("--steps", type=int, default=200, help="steps per jitted scan")
     parser.add_argument("--repeats", type=int, default=3, help="timed runs; the best is kept")
     parser.add_argument(

@@ -291,23 +291,23 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--commit", action="store_true", help="git-commit each finished piece")
     parser.add_argument("--figures-only", action="store_true", help="only redraw the figures")
     args = parser.parse_args(argv)
-    figures = [f.strip() for f in args.figures.split(",") if f.strip()]
-    if not figures or any(f not in ("fig2", "fig6") for f in figures):
-        parser.error(f"--figures takes fig2 and/or fig6, got {args.figures!r}")
+    try:
+        figures = _common.choose_names(args.figures, ("fig2", "fig6"), "--figures")
+    except ValueError as err:
+        parser.error(str(err))
     if args.seeds is not None and args.seeds < 1:
         parser.error(f"--seeds must be >= 1, got {args.seeds}")
     if args.episodes < 1:
         parser.error(f"--episodes must be >= 1, got {args.episodes}")
     pieces = [p for p in PIECES if p.figure in figures]
     if args.pieces is not None:
-        names = [n.strip() for n in args.pieces.split(",") if n.strip()]
         valid = [p.name for p in pieces]
-        unknown = [n for n in names if n not in valid]
-        if not names or unknown:
-            parser.error(
-                f"--pieces {(unknown or [args.pieces])[0]!r} is not a piece of --figures "
-                f"{args.figures}: {', '.join(valid)}"
+        try:
+            names = _common.choose_names(
+                args.pieces, valid, f"--pieces (of --figures {args.figures})"
             )
+        except ValueError as err:
+            parser.error(str(err))
         pieces = [p for p in pieces if p.name in names]
     args.pieces = pieces
     return args

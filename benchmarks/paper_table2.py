@@ -587,19 +587,23 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     )
     args = parser.parse_args(argv)
     plans = SCALES[args.scale]
-    names = list(plans) if args.envs is None else [e.strip() for e in args.envs.split(",")]
-    unknown = [e for e in names if e not in plans]
-    if unknown:
-        parser.error(f"--envs {unknown[0]!r} is not in --scale {args.scale}: {', '.join(plans)}")
+    try:
+        names = (
+            list(plans)
+            if args.envs is None
+            else _common.choose_names(args.envs, list(plans), f"--envs (of --scale {args.scale})")
+        )
+    except ValueError as err:
+        parser.error(str(err))
     if args.seeds is not None and args.seeds < 1:
         parser.error(f"--seeds must be >= 1, got {args.seeds}")
     args.plans = [plans[e] for e in names]
-    args.groups = None if args.groups is None else [g.strip() for g in args.groups.split(",")]
     if args.groups is not None:
         valid = sorted({g for plan in args.plans for g in plan.group_names()})
-        unknown = [g for g in args.groups if g not in valid]
-        if unknown:
-            parser.error(f"--groups {unknown[0]!r}: the groups are {', '.join(valid)}")
+        try:
+            args.groups = _common.choose_names(args.groups, valid, "--groups")
+        except ValueError as err:
+            parser.error(str(err))
     return args
 
 

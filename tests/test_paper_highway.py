@@ -78,6 +78,14 @@ def test_bad_arguments_are_refused():
         hw.parse_args(["--figures", "fig2", "--pieces", "driving_td3"])  # a fig6 piece
 
 
+def test_a_bad_name_is_refused_with_the_valid_ones(capsys):
+    for argv in (["--pieces", "driving_x"], ["--pieces", " , "], ["--figures", ","]):
+        with pytest.raises(SystemExit):
+            hw.parse_args(argv)
+        valid = "fig2, fig6" if argv[0] == "--figures" else ", ".join(p.name for p in hw.PIECES)
+        assert f"the valid ones are {valid}" in capsys.readouterr().err
+
+
 def test_pieces_selects_within_the_figures():
     assert [p.name for p in hw.parse_args([]).pieces] == [p.name for p in hw.PIECES]
     args = hw.parse_args(["--pieces", "driving_lin, driving_td3"])
