@@ -204,6 +204,21 @@ def pooled_groups(result_dir: str) -> dict[str, dict[str, np.ndarray]]:
     return groups
 
 
+_TICK_NAMES = {"td3": "TD3", "td3_reward_penalty": "penalty", "std3_s_lin": "S,lin"}
+_TICK_NAMES["std3_c_lin"] = "C,lin"
+_TICK_SYMBOLS = {"reward_penalty_weight": "w_S", "lin_max_weight": "λ_M"}
+
+
+def tick_label(label: str) -> str:
+    """A run group's short name on Fig. 6's axis: `penalty w_S=0.5` for
+    `td3_reward_penalty[reward_penalty_weight=0.5]`."""
+    variant, _, point = label.partition("[")
+    name = _TICK_NAMES.get(variant, variant)
+    for key, value in (kv.split("=") for kv in point.rstrip("]").split(",") if kv):
+        name += f" {_TICK_SYMBOLS.get(key, key)}={value}"
+    return name
+
+
 def write_figures(results: str, scale: str) -> list[str]:
     """fig2, fig6 and highway.json from whatever pieces have results (the committed raw
     data, plus the driven episodes of a local overtaking run for Fig. 2)."""
@@ -247,7 +262,11 @@ def write_figures(results: str, scale: str) -> list[str]:
         path = os.path.join(results, f"fig6{suffix}.png")
         plots.write_violins(
             path,
-            [(title, panel) for title, panel in panels if panel],
+            [
+                (title, {tick_label(k): v for k, v in panel.items()})
+                for title, panel in panels
+                if panel
+            ],
             [("performance", "performance (reward per step without r_S)"), ("smoothness", "s̃")],
             f"highway_driving, --scale {scale}: best 20 evaluations per seed in the last half",
         )

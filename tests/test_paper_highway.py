@@ -86,6 +86,13 @@ def test_a_bad_name_is_refused_with_the_valid_ones(capsys):
         assert f"the valid ones are {valid}" in capsys.readouterr().err
 
 
+def test_fig6_tick_labels_are_short():
+    assert hw.tick_label("td3") == "TD3"
+    assert hw.tick_label("td3_reward_penalty[reward_penalty_weight=0.5]") == "penalty w_S=0.5"
+    assert hw.tick_label("std3_c_lin[lin_max_weight=1]") == "C,lin λ_M=1"
+    assert hw.tick_label("std3_s_lin[lin_max_weight=0.1,tau=0.01]") == "S,lin λ_M=0.1 tau=0.01"
+
+
 def test_pieces_selects_within_the_figures():
     assert [p.name for p in hw.parse_args([]).pieces] == [p.name for p in hw.PIECES]
     args = hw.parse_args(["--pieces", "driving_lin, driving_td3"])
