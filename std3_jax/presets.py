@@ -119,7 +119,8 @@ _QUICK: dict[str, dict[str, Any]] = {
     "highway_overtaking_safe": dict(total_steps=60 * 600, warmup_steps=6 * 600, eval_every=600),
     # 20 driving episodes of 5 000 steps, 2 of them warm-up, one evaluation episode after each:
     # the budget of results/RESULTS.md's Fig. 6 runs (td3 × 3 seeds in 16.3 min on 2 CPU
-    # cores; td3_reward_penalty's s̃ about 10× closer to 0 than TD3's at w_S = 2 and 4).
+    # cores; s̃ about 10× closer to 0 than TD3's for td3_reward_penalty at w_S = 2 and 4,
+    # 10-60× for std3_s_lin).
     "highway_driving": dict(total_steps=20 * 5000, warmup_steps=2 * 5000, eval_every=5000),
 }
 _QUICK_DEFAULT = dict(total_steps=30_000, warmup_steps=5_000, eval_every=5_000)
