@@ -273,6 +273,16 @@ def _machine_key(timing: Mapping[str, Any] | None) -> tuple[Any, ...] | None:
     return tuple(machine.get(k) for k in ("processor", "machine", "platform", "jax"))
 
 
+def _machine_names(timings: Mapping[str, Mapping[str, Any]]) -> dict[str, str | None]:
+    """group → its processor, with the platform where two groups share a processor name
+    (two Intel Xeon hosts whose kernels differ may also round differently)."""
+    machines = {name: (t.get("machine") or {}) for name, t in sorted(timings.items())}
+    processors = [m.get("processor") for m in machines.values()]
+    if len(set(processors)) == len(processors):
+        return {name: m.get("processor") for name, m in machines.items()}
+    return {name: f"{m.get('processor')}, {m.get('platform')}" for name, m in machines.items()}
+
+
 def load_env_results(env_dir: str, plan: EnvPlan | None = None) -> dict[str, Any] | None:
     """The merged metrics rows, seeds, total steps, timings and groups of one env's results,
     and the config of the group whose adaptive variants the table shows, or None when there
@@ -431,10 +441,7 @@ def build_table(results: Mapping[str, Mapping[str, Any]], scale: str) -> tuple[s
             report["envs"][env]["replaced"] = loaded["replaced"]
         if loaded["td3_per_group"]:
             report["envs"][env]["td3_by_group"] = env_summary["td3_by_group"]
-            report["envs"][env]["machines"] = {
-                name: (t.get("machine") or {}).get("processor")
-                for name, t in sorted(loaded["timings"].items())
-            }
+            report["envs"][env]["machines"] = _machine_names(loaded["timings"])
         if len(loaded["variants"]) == len(ALL_VARIANTS):
             complete[env] = cells
     report["best_counts"] = best_counts(complete)
