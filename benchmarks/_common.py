@@ -6,6 +6,7 @@ Imported as `from benchmarks import _common` (`python -m benchmarks.NAME`) or as
 
 from __future__ import annotations
 
+import argparse
 import dataclasses
 import json
 import statistics
@@ -137,11 +138,13 @@ def split_names(text: str) -> list[str]:
     return [item.strip() for item in text.split(",") if item.strip()]
 
 
-def choose_names(text: str, valid: Sequence[str], flag: str) -> list[str]:
-    """The names of a comma-separated argument, each one of `valid`; a `ValueError` that
-    lists the valid names for an unknown one or for none at all."""
+def choose_names(
+    parser: argparse.ArgumentParser, text: str, valid: Sequence[str], flag: str
+) -> list[str]:
+    """The names of a comma-separated argument, each one of `valid`; for an unknown one, or
+    for none at all, `parser.error` with the valid names."""
     names = split_names(text)
     unknown = [n for n in names if n not in valid] or ([] if names else [text])
     if unknown:
-        raise ValueError(f"{flag} {unknown[0]!r}: the valid ones are {', '.join(valid)}")
+        parser.error(f"{flag} {unknown[0]!r}: the valid ones are {', '.join(valid)}")
     return names

@@ -91,26 +91,25 @@ PIECES = (
 
 @dataclasses.dataclass(frozen=True)
 class Scale:
-    """A budget for every piece: a preset, changes per env, seeds."""
+    """A budget for every piece: a preset and seeds."""
 
     preset: str
     seeds: int
-    changes: dict[str, dict[str, Any]]
 
 
 SCALES = {
     # The paper (sec. 5.1, 5.3): 300 episodes, one evaluation episode after each, 5 seeds.
-    "paper": Scale("paper", 5, {}),
+    "paper": Scale("paper", 5),
     # The quick preset's highway budgets, 3 seeds: 60 overtaking episodes (smoothing from
     # episode 40) and 20 driving episodes (from episode 7), measured in results/RESULTS.md.
-    "cpu": Scale("quick", 3, {}),
+    "cpu": Scale("quick", 3),
 }
 
 
 def piece_config(piece: Piece, args: argparse.Namespace) -> TrainConfig:
     """The piece's checked config (every swept value is checked by `experiment.prepare`)."""
     scale = SCALES[args.scale]
-    changes = dict(scale.changes.get(piece.env, {}))
+    changes: dict[str, Any] = {}
     if any(v == "td3_reward_penalty" for v in piece.variants):
         changes["reward_penalty_weight"] = max(W_S)  # the variant needs w_S > 0; swept anyway
     return _common.build_config(
@@ -204,8 +203,12 @@ def pooled_groups(result_dir: str) -> dict[str, dict[str, np.ndarray]]:
     return groups
 
 
-_TICK_NAMES = {"td3": "TD3", "td3_reward_penalty": "penalty", "std3_s_lin": "S,lin"}
-_TICK_NAMES["std3_c_lin"] = "C,lin"
+_TICK_NAMES = {
+    "td3": "TD3",
+    "td3_reward_penalty": "penalty",
+    "std3_s_lin": "S,lin",
+    "std3_c_lin": "C,lin",
+}
 _TICK_SYMBOLS = {"reward_penalty_weight": "w_S", "lin_max_weight": "λ_M"}
 
 
@@ -310,10 +313,7 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--commit", action="store_true", help="git-commit each finished piece")
     parser.add_argument("--figures-only", action="store_true", help="only redraw the figures")
     args = parser.parse_args(argv)
-    try:
-        figures = _common.choose_names(args.figures, ("fig2", "fig6"), "--figures")
-    except ValueError as err:
-        parser.error(str(err))
+    figures = _common.choose_names(parser, args.figures, ("fig2", "fig6"), "--figures")
     if args.seeds is not None and args.seeds < 1:
         parser.error(f"--seeds must be >= 1, got {args.seeds}")
     if args.episodes < 1:
@@ -321,12 +321,8 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     pieces = [p for p in PIECES if p.figure in figures]
     if args.pieces is not None:
         valid = [p.name for p in pieces]
-        try:
-            names = _common.choose_names(
-                args.pieces, valid, f"--pieces (of --figures {args.figures})"
-            )
-        except ValueError as err:
-            parser.error(str(err))
+        flag = f"--pieces (of --figures {args.figures})"
+        names = _common.choose_names(parser, args.pieces, valid, flag)
         pieces = [p for p in pieces if p.name in names]
     args.pieces = pieces
     return args

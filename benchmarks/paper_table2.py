@@ -283,7 +283,7 @@ def _machine_names(timings: Mapping[str, Mapping[str, Any]]) -> dict[str, str | 
     return {name: f"{m.get('processor')}, {m.get('platform')}" for name, m in machines.items()}
 
 
-def load_env_results(env_dir: str, plan: EnvPlan | None = None) -> dict[str, Any] | None:
+def load_env_results(env_dir: str, plan: EnvPlan) -> dict[str, Any] | None:
     """The merged metrics rows, seeds, total steps, timings and groups of one env's results,
     and the config of the group whose adaptive variants the table shows, or None when there
     are none.
@@ -298,7 +298,7 @@ def load_env_results(env_dir: str, plan: EnvPlan | None = None) -> dict[str, Any
     there they may differ, and `td3_per_group` is set: each group's variants are then
     compared with that group's own TD3 (`build_table`)."""
     present = sorted(d for d in os.listdir(env_dir) if os.path.isdir(os.path.join(env_dir, d)))
-    planned = plan.group_names() if plan is not None else []
+    planned = plan.group_names()
     names = [n for n in planned if n in present] + [n for n in present if n not in planned]
     groups: list[dict[str, Any]] = []
     seeds: tuple[int, ...] | None = None
@@ -352,7 +352,7 @@ def load_env_results(env_dir: str, plan: EnvPlan | None = None) -> dict[str, Any
                 if owner[v] not in entry["groups"]:
                     entry["groups"].append(owner[v])
             owner[v] = group["name"]
-    reasons = {r.name: r.reason for r in (plan.reruns if plan is not None else ())}
+    reasons = {r.name: r.reason for r in plan.reruns}
     for name, entry in replaced.items():
         entry["reason"] = reasons.get(name, "")
     for group in groups:
@@ -409,8 +409,8 @@ def load_results(results_dir: str, scale: str) -> dict[str, dict[str, Any]]:
     """`load_env_results` of every env of the scale's plan with results under
     `results_dir/scale` (other directories there, such as the highway's, are not Table 2's)."""
     scale_dir = os.path.join(results_dir, scale)
-    envs = sorted(e for e in SCALES[scale] if os.path.isdir(os.path.join(scale_dir, e)))
     plans = SCALES[scale]
+    envs = sorted(e for e in plans if os.path.isdir(os.path.join(scale_dir, e)))
     loaded = {env: load_env_results(os.path.join(scale_dir, env), plans[env]) for env in envs}
     return {env: results for env, results in loaded.items() if results is not None}
 
@@ -594,23 +594,16 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     )
     args = parser.parse_args(argv)
     plans = SCALES[args.scale]
-    try:
-        names = (
-            list(plans)
-            if args.envs is None
-            else _common.choose_names(args.envs, list(plans), f"--envs (of --scale {args.scale})")
-        )
-    except ValueError as err:
-        parser.error(str(err))
+    names = list(plans)
+    if args.envs is not None:
+        flag = f"--envs (of --scale {args.scale})"
+        names = _common.choose_names(parser, args.envs, list(plans), flag)
     if args.seeds is not None and args.seeds < 1:
         parser.error(f"--seeds must be >= 1, got {args.seeds}")
     args.plans = [plans[e] for e in names]
     if args.groups is not None:
         valid = sorted({g for plan in args.plans for g in plan.group_names()})
-        try:
-            args.groups = _common.choose_names(args.groups, valid, "--groups")
-        except ValueError as err:
-            parser.error(str(err))
+        args.groups = _common.choose_names(parser, args.groups, valid, "--groups")
     return args
 
 
