@@ -148,3 +148,13 @@ def choose_names(
     if unknown:
         parser.error(f"{flag} {unknown[0]!r}: the valid ones are {', '.join(valid)}")
     return names
+
+
+def choose_counts(parser: argparse.ArgumentParser, text: str, flag: str) -> list[int]:
+    """The positive integers of a comma-separated argument (seed counts, batch sizes); for
+    anything else, or for none at all, `parser.error` saying which."""
+    names = split_names(text)
+    bad = [n for n in names if not n.isdigit() or int(n) < 1] or ([] if names else [text])
+    if bad:
+        parser.error(f"{flag} {bad[0]!r}: expected positive integers separated by commas")
+    return [int(n) for n in names]

@@ -30,6 +30,7 @@ import os
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from types import ModuleType
 
 N_ENVS = (1, 64, 1024)
@@ -38,8 +39,8 @@ N_TRAFFIC = (0, 20, 50)
 
 def _parse() -> argparse.Namespace:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("--n-envs", default=",".join(map(str, N_ENVS)))
-    p.add_argument("--n-traffic", default=",".join(map(str, N_TRAFFIC)))
+    p.add_argument("--n-envs", type=_counts(1), default=list(N_ENVS), help="e.g. 1,64,1024")
+    p.add_argument("--n-traffic", type=_counts(0), default=list(N_TRAFFIC), help="e.g. 0,20,50")
     p.add_argument("--env-steps", type=int, default=100_000, help="env-steps per timed call")
     p.add_argument("--repeats", type=int, default=3, help="timed calls (best is reported)")
     p.add_argument("--hw-steps", type=int, default=300, help="highway-env steps per count")
@@ -51,8 +52,19 @@ def _parse() -> argparse.Namespace:
     return p.parse_args()
 
 
-def _ints(text: str) -> list[int]:
-    return [int(x) for x in text.split(",") if x]
+def _counts(minimum: int) -> Callable[[str], list[int]]:
+    """An argparse type: comma-separated integers ≥ `minimum` (this module's parser runs
+    without jax, in highway-env's venv, so it cannot use `_common.choose_counts`)."""
+
+    def parse(text: str) -> list[int]:
+        items = [x.strip() for x in text.split(",") if x.strip()]
+        if not items or not all(x.isdigit() and int(x) >= minimum for x in items):
+            raise argparse.ArgumentTypeError(
+                f"expected integers ≥ {minimum} separated by commas, got {text!r}"
+            )
+        return [int(x) for x in items]
+
+    return parse
 
 
 def _common_module() -> ModuleType:
@@ -181,7 +193,7 @@ def bench_ours(n_envs: int, n_traffic: int, env_steps: int, repeats: int, device
 
 def main() -> None:
     args = _parse()
-    counts = _ints(args.n_traffic)
+    counts = args.n_traffic
     if args.highway_env_only:
         print(json.dumps(bench_highway_env(counts, args.hw_steps)))
         return
@@ -196,7 +208,7 @@ def main() -> None:
     ours, sharded = [], []
     cpu_devices = jax.devices("cpu")
     for n_traffic in counts:
-        for n_envs in _ints(args.n_envs):
+        for n_envs in args.n_envs:
             row = bench_ours(n_envs, n_traffic, args.env_steps, args.repeats)
             ours.append(row)
             print(json.dumps({"ours": row}), file=sys.stderr)

@@ -61,7 +61,7 @@ def main() -> None:
     args = parser.parse_args()
 
     _common.setup_process()  # as `python -m std3_jax.train` does
-    backends = [None if b == "default" else b for b in args.backends.split(",")]
+    backends = [None if b == "default" else b for b in _common.split_names(args.backends)]
     try:
         base = _common.build_config(
             args.env, args.set, total_steps=args.total_steps, variants=args.variants
@@ -91,7 +91,7 @@ def main() -> None:
         line = {
             "env": config.env,
             "backend": run_dir.read_spec().env["backend"],
-            "variants": args.variants.split(","),
+            "variants": _common.split_names(args.variants),
             "seeds": args.seeds,
             "total_steps": config.total_steps,
             "warmup_steps": config.warmup_steps,

@@ -76,6 +76,7 @@ def main() -> None:
     parser.add_argument("--seeds", default="1,2,4,8", help="vmapped seeds for the scaling rows")
     parser.add_argument("--out", default=None)
     args = parser.parse_args()
+    seed_counts = _common.choose_counts(parser, args.seeds, "--seeds")
     ensure_peers_venv()
     steps = args.total_steps
     rows: list[dict[str, Any]] = []
@@ -101,7 +102,7 @@ def main() -> None:
         for name in ("rejax", "sbx", "sb3")
     }
     scaling = []
-    for seeds in (int(s) for s in args.seeds.split(",")):
+    for seeds in seed_counts:
         if seeds == 1:
             continue
         scaling.append(peer("rejax", seeds, steps))

@@ -45,6 +45,7 @@ import optax
 from std3_jax import trainer
 from std3_jax.config import TrainConfig
 from std3_jax.machine import machine_info
+from std3_jax.variants import VARIANTS as ALL_VARIANTS
 from std3_jax.variants import make_hyperparams
 
 if __package__:
@@ -269,9 +270,11 @@ def main() -> None:
     parser.add_argument("--eval-every", type=int, default=1000, help="env steps per chunk")
     parser.add_argument("--out", default=None)
     args = parser.parse_args()
+    batch_sizes = _common.choose_counts(parser, args.batch_sizes, "--batch-sizes")
+    variants = _common.choose_names(parser, args.variants, list(ALL_VARIANTS), "--variants")
     _common.setup_process(host_devices=1, compilation_cache=False)
     rows = []
-    for batch_size in (int(b) for b in args.batch_sizes.split(",")):
+    for batch_size in batch_sizes:
         config = TrainConfig(
             env="pendulum",
             batch_size=batch_size,
@@ -281,7 +284,7 @@ def main() -> None:
             normalize_obs=False,
             normalize_reward=False,
         )
-        for variant in args.variants.split(","):
+        for variant in variants:
             rows.append(measure(config, variant, args.blocks, args.rounds))
             print(rows[-1], flush=True)
     _common.emit_json({"benchmark": "roofline", "machine": machine_info(), "rows": rows}, args.out)

@@ -33,6 +33,7 @@ from typing import Any
 
 from std3_jax.machine import machine_info
 from std3_jax.rundir import read_metrics
+from std3_jax.variants import VARIANTS
 
 if __package__:
     from benchmarks import _common
@@ -99,13 +100,12 @@ def main() -> None:
     parser.add_argument("--eval-every", type=int, default=5_000)
     parser.add_argument("--out", default=None, help="also write the JSON here")
     args = parser.parse_args()
-    settings = args.settings.split(",")
-    unknown = [s for s in settings if s not in SETTINGS]
-    if unknown:
-        parser.error(f"unknown setting {unknown[0]!r}; valid: {', '.join(SETTINGS)}")
+    settings = _common.choose_names(parser, args.settings, list(SETTINGS), "--settings")
+    variants = _common.choose_names(parser, args.variants, list(VARIANTS), "--variants")
+    seed_counts = _common.choose_counts(parser, args.seeds, "--seeds")
     rows: list[dict[str, Any]] = []
-    for variant in args.variants.split(","):
-        for seeds in (int(s) for s in args.seeds.split(",")):
+    for variant in variants:
+        for seeds in seed_counts:
             for setting in settings:
                 row = measure(setting, variant, seeds, args.total_steps, args.eval_every)
                 print(json.dumps(row), file=sys.stderr, flush=True)

@@ -18,7 +18,7 @@ import jax
 from std3_jax.config import TrainConfig
 from std3_jax.machine import machine_info
 from std3_jax.trainer import make_train
-from std3_jax.variants import make_hyperparams, stack
+from std3_jax.variants import VARIANTS, make_hyperparams, stack
 
 if __package__:
     from benchmarks import _common
@@ -60,6 +60,8 @@ def main() -> None:
     parser.add_argument("--num-envs", type=int, default=1, help="envs per run (replay ratio)")
     parser.add_argument("--updates-per-step", type=int, default=1, help="critic updates per step")
     args = parser.parse_args()
+    seed_counts = _common.choose_counts(parser, args.seeds, "--seeds")
+    variants = _common.choose_names(parser, args.variants, list(VARIANTS), "--variants")
     _common.setup_process(host_devices=1, compilation_cache=False)
     config = TrainConfig(
         env=args.env,
@@ -70,9 +72,7 @@ def main() -> None:
         updates_per_step=args.updates_per_step,
     )
     results = [
-        measure(config, variant, int(n), args.repeats)
-        for n in args.seeds.split(",")
-        for variant in args.variants.split(",")
+        measure(config, variant, n, args.repeats) for n in seed_counts for variant in variants
     ]
     by_key = {(r["variant"], r["seeds"]): r for r in results}
     for r in results:

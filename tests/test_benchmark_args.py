@@ -1,0 +1,63 @@
+"""The benchmarks refuse a bad comma-separated list before they build or train anything."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+import pytest
+
+from benchmarks import _common, highway_throughput, peers, roofline, single_run, throughput
+
+
+def _parser() -> argparse.ArgumentParser:
+    return argparse.ArgumentParser(prog="bench")
+
+
+def test_choose_counts_known_values():
+    assert _common.choose_counts(_parser(), " 1, 2,,8 ", "--seeds") == [1, 2, 8]
+
+
+@pytest.mark.parametrize(
+    "text, shown", [("1,x", "'x'"), ("2,0", "'0'"), ("-1", "'-1'"), (",", "','")]
+)
+def test_choose_counts_refuses_what_is_not_a_positive_integer(capsys, text, shown):
+    with pytest.raises(SystemExit):
+        _common.choose_counts(_parser(), text, "--seeds")
+    assert f"--seeds {shown}: expected positive integers" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    "module, argv, message",
+    [
+        (throughput, ["--seeds", "1,two"], "--seeds 'two'"),
+        (throughput, ["--variants", "td3,std3"], "--variants 'std3': the valid ones are td3,"),
+        (roofline, ["--batch-sizes", "100,0"], "--batch-sizes '0'"),
+        (roofline, ["--variants", "ddpg"], "--variants 'ddpg': the valid ones are td3,"),
+        (single_run, ["--settings", "default,fast"], "--settings 'fast': the valid ones are"),
+        (single_run, ["--seeds", "4,x"], "--seeds 'x'"),
+        (peers, ["--seeds", "1,2,x"], "--seeds 'x'"),  # before the peers' venv is created
+    ],
+)
+def test_a_bad_list_stops_the_benchmark_before_it_starts(
+    monkeypatch, capsys, module, argv, message
+):
+    monkeypatch.setattr(sys, "argv", [module.__name__, *argv])
+    monkeypatch.setattr(
+        _common, "setup_process", lambda *a, **k: pytest.fail("started after a bad list")
+    )
+    monkeypatch.setattr(peers, "ensure_peers_venv", lambda: pytest.fail("installed peers"))
+    with pytest.raises(SystemExit) as exit_info:
+        module.main()
+    assert exit_info.value.code == 2
+    assert message in capsys.readouterr().err
+
+
+def test_highway_throughput_counts(monkeypatch, capsys):
+    monkeypatch.setattr(sys, "argv", ["hw", "--n-envs", "1, 64", "--n-traffic", "0,20"])
+    args = highway_throughput._parse()
+    assert (args.n_envs, args.n_traffic) == ([1, 64], [0, 20])
+    monkeypatch.setattr(sys, "argv", ["hw", "--n-envs", "0,64"])
+    with pytest.raises(SystemExit):
+        highway_throughput._parse()
+    assert "expected integers ≥ 1 separated by commas, got '0,64'" in capsys.readouterr().err
