@@ -303,7 +303,6 @@ def load_env_results(env_dir: str, plan: EnvPlan) -> dict[str, Any] | None:
     groups: list[dict[str, Any]] = []
     seeds: tuple[int, ...] | None = None
     total_steps = None
-    timings = {}
     td3_per_group = False
     for name in names:
         path = os.path.join(env_dir, name)
@@ -317,7 +316,7 @@ def load_env_results(env_dir: str, plan: EnvPlan) -> dict[str, Any] | None:
         timing_path = os.path.join(path, "timing.json")
         if os.path.exists(timing_path):
             with open(timing_path) as f:
-                timing = timings[name] = json.load(f)
+                timing = json.load(f)
         group_rows = group_dir.read_metrics()
         mine = [r for r in group_rows if r["variant"] == "td3"]
         if groups and mine != groups[0]["td3_rows"]:
@@ -372,7 +371,7 @@ def load_env_results(env_dir: str, plan: EnvPlan) -> dict[str, Any] | None:
         "seeds": seeds,
         "total_steps": total_steps,
         "config": config,
-        "timings": timings,
+        "timings": {g["name"]: g["timing"] for g in groups if g["timing"] is not None},
         "groups": groups,
         "td3_per_group": td3_per_group,
         "replaced": replaced,
