@@ -11,6 +11,9 @@ does not learn; then our ratio to each peer, and the scaling of vmapped seeds (1
 for us and for rejax.
 
     python -m benchmarks.peers [--seeds 1,2,4,8] [--out benchmarks/results_peers.json]
+
+With `--out`, the report is rewritten after every row, so an interrupted run keeps what it
+measured (`"complete": false` until the last row).
 """
 
 from __future__ import annotations
@@ -79,18 +82,29 @@ def main() -> None:
     seed_counts = _common.choose_counts(parser, args.seeds, "--seeds")
     ensure_peers_venv()
     steps = args.total_steps
-    rows: list[dict[str, Any]] = []
+    report: dict[str, Any] = {
+        "benchmark": "peers",
+        "total_steps": steps,
+        "machine": machine_info(),
+        "rows": [],
+        "ratios_ours_over_peer": {},
+        "seed_scaling": [],
+        "complete": False,
+    }
 
-    def add(row: dict[str, Any]) -> None:
+    def add(part: str, row: dict[str, Any]) -> None:
+        """Keep a measured row: printed, and in --out at once (an interrupt keeps it)."""
         print(json.dumps(row), file=sys.stderr, flush=True)
-        rows.append(row)
+        report[part].append(row)
+        if args.out:
+            _common.write_json(report, args.out)
 
     for name in ("rejax", "sbx", "sb3"):
-        add(peer(name, 1, steps))
+        add("rows", peer(name, 1, steps))
     for variant in ("td3", "std3_c_fix"):
-        add(ours(variant, 1, steps))
-    base = {r["peer"]: r for r in rows if r["seeds"] == 1}
-    ratios = {
+        add("rows", ours(variant, 1, steps))
+    base = {r["peer"]: r for r in report["rows"]}
+    report["ratios_ours_over_peer"] = {
         f"std3-jax td3 / {name}": {
             "steady": round(
                 base["std3-jax td3"]["steady_env_steps_per_s"]
@@ -101,22 +115,12 @@ def main() -> None:
         }
         for name in ("rejax", "sbx", "sb3")
     }
-    scaling = []
     for seeds in seed_counts:
         if seeds == 1:
             continue
-        scaling.append(peer("rejax", seeds, steps))
-        scaling.append(ours("td3", seeds, steps))
-        for row in scaling[-2:]:
-            print(json.dumps(row), file=sys.stderr, flush=True)
-    report = {
-        "benchmark": "peers",
-        "total_steps": steps,
-        "machine": machine_info(),
-        "rows": rows,
-        "ratios_ours_over_peer": ratios,
-        "seed_scaling": scaling,
-    }
+        add("seed_scaling", peer("rejax", seeds, steps))
+        add("seed_scaling", ours("td3", seeds, steps))
+    report["complete"] = True
     _common.emit_json(report, args.out)
 
 
