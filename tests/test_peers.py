@@ -39,7 +39,7 @@ def test_an_interrupted_run_keeps_its_rows(monkeypatch, tmp_path):
     assert report["ratios_ours_over_peer"]["std3-jax td3 / sbx"] == {"steady": 1.0, "wall": 1.0}
 
 
-def test_a_finished_run_is_marked_complete(monkeypatch, tmp_path, capsys):
+def test_a_finished_run_is_marked_complete(monkeypatch, tmp_path):
     out = tmp_path / "peers.json"
     monkeypatch.setattr(sys, "argv", ["peers", "--seeds", "1,2", "--out", str(out)])
     monkeypatch.setattr(peers, "ensure_peers_venv", lambda: None)
