@@ -125,31 +125,29 @@ _SPLIT3 = (
     ("td3", "std3_s_adapt", "std3_c_adapt"),
 )
 
-# Sec. 5.2's rule applied to TD3's pooled ρ̃ at the pendulum table's own 50 000 steps,
-# 0.207 ± 0.214 (group all, 5 seeds). Group all ran with the quick preset's band, which was
-# calibrated at 25 000 steps on older code; the rerun trains the adaptive pair with this one.
-PENDULUM_TD3_ROUGHNESS = 0.207
-_PENDULUM_BAND = presets.calibrated_thresholds(PENDULUM_TD3_ROUGHNESS)  # (0.09, 0.1)
+# Sec. 5.2's rule applied to TD3's pooled ρ̃ at the pendulum table's own 100 000 steps,
+# 0.117 ± 0.150 (5 seeds, results/investigations/pendulum_100k_td3_s_lin, AMD EPYC; group1's
+# TD3 is the same five runs, checked against it when it lands).
+PENDULUM_TD3_ROUGHNESS = 0.117
+_PENDULUM_BAND = presets.calibrated_thresholds(PENDULUM_TD3_ROUGHNESS)  # (0.053, 0.059)
 
 SCALES: dict[str, dict[str, EnvPlan]] = {
     "cpu": {
         plan.env: plan
         for plan in (
-            # 50 000 steps: at the quick preset's 25 000, S,fix and S,lin are still behind
-            # TD3 when training ends (results/RESULTS.md, "The supervised variants").
+            # The paper's 100 000 steps: at 50 000 (results/investigations/pendulum_50k_table)
+            # S,lin's λ ramps over only 20 000 steps and it loses 15 % of TD3's return
+            # (results/RESULTS.md, "The supervised variants"). Two groups of four, about
+            # 2 h each on the 2-core box.
             EnvPlan(
                 "pendulum",
                 "quick",
                 seeds=5,
-                changes={"total_steps": 50_000},
-                reruns=(
-                    Rerun(
-                        "adaptive",
-                        ("td3", *ADAPTIVE),
-                        dict(zip(("rho_min", "rho_max"), _PENDULUM_BAND)),
-                        "band recalibrated at the table's 50 000 steps",
-                    ),
-                ),
+                changes={
+                    "total_steps": 100_000,
+                    **dict(zip(("rho_min", "rho_max"), _PENDULUM_BAND)),
+                },
+                groups=_SPLIT,
             ),
             EnvPlan("inverted_pendulum_swingup", "quick", seeds=3, groups=_SPLIT),
             EnvPlan("inverted_double_pendulum", "quick", seeds=3, groups=_SPLIT),
