@@ -7,7 +7,15 @@ import sys
 
 import pytest
 
-from benchmarks import _common, highway_throughput, peers, roofline, single_run, throughput
+from benchmarks import (
+    _common,
+    cores,
+    highway_throughput,
+    peers,
+    roofline,
+    single_run,
+    throughput,
+)
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -37,6 +45,7 @@ def test_choose_counts_refuses_what_is_not_a_positive_integer(capsys, text, show
         (single_run, ["--settings", "default,fast"], "--settings 'fast': the valid ones are"),
         (single_run, ["--seeds", "4,x"], "--seeds 'x'"),
         (peers, ["--seeds", "1,2,x"], "--seeds 'x'"),  # before the peers' venv is created
+        (cores, ["--programs", "matmuls,fft"], "--programs 'fft': the valid ones are matmuls,"),
     ],
 )
 def test_a_bad_list_stops_the_benchmark_before_it_starts(
@@ -61,3 +70,27 @@ def test_highway_throughput_counts(monkeypatch, capsys):
     with pytest.raises(SystemExit):
         highway_throughput._parse()
     assert "expected integers ≥ 1 separated by commas, got '0,64'" in capsys.readouterr().err
+
+
+def test_cores_scaling_is_every_copy_over_one_pinned_copy(monkeypatch):
+    rates = {  # (cores, copies) → the worker's median rate
+        ((0,), 1): 100.0,
+        ((1,), 1): 90.0,
+        ((0, 1), 1): 150.0,
+        ((0, 1), 2): 171.0,
+    }
+
+    def workers(program, jobs, args):
+        return [{"cores": list(c), "copies": n, "median_rate": rates[(c, n)]} for c, n in jobs]
+
+    monkeypatch.setattr(cores, "run_workers", workers)
+    rows = cores.measure("training", 0, 1, argparse.Namespace())
+    assert [r["setting"] for r in rows] == [
+        "alone, core 0",
+        "alone, core 1",
+        "alone, one device, both cores",
+        "together, one process per core",
+        "one process, one device per core",
+    ]
+    assert "scaling" not in rows[0] and "scaling" not in rows[1]
+    assert [r["scaling"] for r in rows[2:]] == [1.58, 2.0, 1.8]  # over (100 + 90) / 2
