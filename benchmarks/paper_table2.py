@@ -15,8 +15,8 @@ take longer than a working period, an env's plan splits the variants into groups
 TD3 and the same seeds (TD3's rows must then agree bit for bit across the groups trained on
 one machine; they are checked. A group trained on another machine, whose XLA CPU code may
 round differently, is compared with its own TD3, and the table says so). A plan's reruns
-are groups trained last whose variants' rows replace the earlier groups' in the table (the
-pendulum's adaptive pair, rerun with the band calibrated at the table's budget). When a group
+are groups trained last whose variants' rows replace the earlier groups' in the table (an
+adaptive pair rerun with a band calibrated after the first groups ran). When a group
 finishes, its raw `metrics.csv`, `config.json` and `summary.json` are copied to
 `--results/SCALE/ENV/GROUP/` with a `timing.json` (wall time, machine), and
 `--results/table2[_SCALE].md|.json` are rewritten from every result there.

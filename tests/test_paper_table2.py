@@ -180,7 +180,7 @@ def test_tiny_paper_scale_run_writes_the_table_from_raw_metrics(tmp_path, monkey
 
 
 def test_unfinished_group_needs_resume(tmp_path):
-    work = tmp_path / "work" / "cpu" / "pendulum" / "all"
+    work = tmp_path / "work" / "cpu" / "pendulum" / "group1"
     work.mkdir(parents=True)
     (work / "stray").write_text("x")
     with pytest.raises(SystemExit, match="--resume or --overwrite"):
@@ -245,16 +245,30 @@ def test_a_rerun_replaces_its_variants_rows_and_band_in_the_table(tmp_path, monk
     assert "‡ pendulum: std3_c_adapt are group adaptive's (a new band); they" in markdown
 
 
-def test_rerun_groups_are_checked_and_can_be_chosen():
+def test_rerun_groups_are_checked_and_can_be_chosen(monkeypatch):
     bad = t2.Rerun("again", ("std3_c_adapt",), {}, "")
     with pytest.raises(ValueError, match="td3 and variants"):
         t2.EnvPlan("pendulum", "quick", 1, reruns=(bad,))
     clash = t2.Rerun("all", ("td3", "std3_c_adapt"), {}, "")
     with pytest.raises(ValueError, match="names must differ"):
         t2.EnvPlan("pendulum", "quick", 1, reruns=(clash,))
+    band = t2.Rerun("adaptive", ("td3", *t2.ADAPTIVE), {"rho_min": 0.09, "rho_max": 0.1}, "")
+    plan = t2.EnvPlan("pendulum", "quick", 5, changes={"total_steps": 50_000}, reruns=(band,))
+    monkeypatch.setitem(t2.SCALES["cpu"], "pendulum", plan)
     args = t2.parse_args(["--envs", "pendulum", "--groups", "adaptive"])
     assert args.groups == ["adaptive"]
     ((_, variants, changes),) = [g for g in args.plans[0].trained_groups() if g[0] == "adaptive"]
     assert variants == ("td3", *t2.ADAPTIVE)
     assert (changes["rho_min"], changes["rho_max"]) == (0.09, 0.1)
     assert changes["total_steps"] == 50_000
+
+
+def test_the_cpu_pendulum_plan_is_the_papers_budget_with_the_band_calibrated_there():
+    plan = t2.SCALES["cpu"]["pendulum"]
+    assert plan.group_names() == ["group1", "group2"]
+    assert (plan.seeds, plan.changes["total_steps"]) == (5, 100_000)
+    # sec. 5.2 on TD3's ρ̃ 0.117 at 100 000 steps: ρ_M = ½ · 0.117, ρ_m = 0.9 ρ_M
+    assert (plan.changes["rho_min"], plan.changes["rho_max"]) == (0.053, 0.059)
+    _, variants, changes = plan.trained_groups()[1]
+    config = t2.group_config(plan, t2.parse_args(["--envs", "pendulum"]), variants, changes)
+    assert (config.rho_min, config.rho_max, config.total_steps) == (0.053, 0.059, 100_000)
