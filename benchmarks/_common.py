@@ -21,6 +21,13 @@ from std3_jax.config import TrainConfig, parse_overrides
 from std3_jax.rundir import write_atomic
 from std3_jax.variants import parse_variants, with_default_switches
 
+if __package__:
+    from benchmarks import _lists
+else:  # `import _common` from a script in this folder
+    import _lists
+
+split_names = _lists.split_names
+
 
 def setup_process(host_devices: int | None = None, *, compilation_cache: bool = True) -> None:
     """Devices and compilation cache of this process; call before JAX starts its backend.
@@ -133,11 +140,6 @@ def emit_json(report: Any, out: str | None = None, indent: int = 2) -> None:
         write_json(report, out, indent)
 
 
-def split_names(text: str) -> list[str]:
-    """The names of a comma-separated argument, stripped, empty ones dropped."""
-    return [item.strip() for item in text.split(",") if item.strip()]
-
-
 def choose_names(
     parser: argparse.ArgumentParser, text: str, valid: Sequence[str], flag: str
 ) -> list[str]:
@@ -153,8 +155,7 @@ def choose_names(
 def choose_counts(parser: argparse.ArgumentParser, text: str, flag: str) -> list[int]:
     """The positive integers of a comma-separated argument (seed counts, batch sizes); for
     anything else, or for none at all, `parser.error` saying which."""
-    names = split_names(text)
-    bad = [n for n in names if not n.isdigit() or int(n) < 1] or ([] if names else [text])
-    if bad:
-        parser.error(f"{flag} {bad[0]!r}: expected positive integers separated by commas")
-    return [int(n) for n in names]
+    try:
+        return _lists.counts(text, minimum=1)
+    except ValueError as err:
+        parser.error(f"{flag} {err.args[0]!r}: expected positive integers separated by commas")

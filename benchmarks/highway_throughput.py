@@ -33,6 +33,11 @@ import time
 from collections.abc import Callable
 from types import ModuleType
 
+if __package__:
+    from benchmarks import _lists
+else:  # `python benchmarks/highway_throughput.py`, here or in highway-env's venv
+    import _lists
+
 N_ENVS = (1, 64, 1024)
 N_TRAFFIC = (0, 20, 50)
 
@@ -53,16 +58,16 @@ def _parse() -> argparse.Namespace:
 
 
 def _counts(minimum: int) -> Callable[[str], list[int]]:
-    """An argparse type: comma-separated integers ≥ `minimum` (this module's parser runs
-    without jax, in highway-env's venv, so it cannot use `_common.choose_counts`)."""
+    """An argparse type: comma-separated integers ≥ `minimum` (`_lists`, which imports
+    nothing but the standard library: this parser also runs in highway-env's venv)."""
 
     def parse(text: str) -> list[int]:
-        items = [x.strip() for x in text.split(",") if x.strip()]
-        if not items or not all(x.isdigit() and int(x) >= minimum for x in items):
+        try:
+            return _lists.counts(text, minimum)
+        except ValueError:
             raise argparse.ArgumentTypeError(
                 f"expected integers ≥ {minimum} separated by commas, got {text!r}"
-            )
-        return [int(x) for x in items]
+            ) from None
 
     return parse
 

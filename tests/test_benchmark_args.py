@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import argparse
+import os
+import subprocess
 import sys
 
 import pytest
@@ -94,3 +96,14 @@ def test_cores_scaling_is_every_copy_over_one_pinned_copy(monkeypatch):
     ]
     assert "scaling" not in rows[0] and "scaling" not in rows[1]
     assert [r["scaling"] for r in rows[2:]] == [1.58, 2.0, 1.8]  # over (100 + 90) / 2
+
+
+def test_highway_throughput_parses_its_lists_without_jax():
+    """Its parser runs in highway-env's venv, as a script from the benchmarks folder."""
+    folder = os.path.dirname(highway_throughput.__file__)
+    code = (
+        f"import sys; sys.path.insert(0, {folder!r}); sys.argv = ['hw', '--n-envs', '1,64']; "
+        "import highway_throughput as h; print(h._parse().n_envs, 'jax' in sys.modules)"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.split() == ["[1,", "64]", "False"]
