@@ -146,8 +146,7 @@ def _command(
 ) -> list[str]:
     return [
         sys.executable,
-        "-m",
-        "benchmarks.cores",
+        os.path.abspath(__file__),  # as a script: from any working directory
         "--worker",
         "--program",
         program,
@@ -174,18 +173,24 @@ def run_workers(
             subprocess.Popen(_command(program, c, n, args, sync), stdout=subprocess.PIPE, text=True)
             for c, n in jobs
         ]
-        while len([f for f in os.listdir(sync) if f.startswith("ready.")]) < len(procs):
-            if any(p.poll() not in (None, 0) for p in procs):
-                raise RuntimeError("a worker failed before it was ready")
-            time.sleep(_POLL_S)
-        with open(os.path.join(sync, "go"), "w"):
-            pass
-        reports = []
-        for p in procs:
-            out, _ = p.communicate()
-            if p.returncode != 0:
-                raise RuntimeError(f"a worker exited with {p.returncode}")
-            reports.append(json.loads(out.strip().splitlines()[-1]))
+        try:
+            while len([f for f in os.listdir(sync) if f.startswith("ready.")]) < len(procs):
+                if any(p.poll() not in (None, 0) for p in procs):
+                    raise RuntimeError("a worker failed before it was ready")
+                time.sleep(_POLL_S)
+            with open(os.path.join(sync, "go"), "w"):
+                pass
+            reports = []
+            for p in procs:
+                out, _ = p.communicate()
+                if p.returncode != 0:
+                    raise RuntimeError(f"a worker exited with {p.returncode}")
+                reports.append(json.loads(out.strip().splitlines()[-1]))
+        finally:
+            for p in procs:
+                if p.poll() is None:
+                    p.kill()
+                    p.wait()
     return reports
 
 
