@@ -49,6 +49,21 @@ def setup_process(host_devices: int | None = None, *, compilation_cache: bool = 
         runtime.enable_compilation_cache()
 
 
+def peers_setup(**changes: Any) -> TrainConfig:
+    """The peers' setup (`benchmarks/peers.py`) for a TD3 program: pendulum, 400×300,
+    batch 100, buffer 2e5, 1 000 random warm-up steps, a round of 1 000 steps, no
+    normalisation, no smoothing term; `changes` on top."""
+    base = dict(
+        env="pendulum",
+        warmup_steps=1000,
+        eval_every=1000,
+        normalize_obs=False,
+        normalize_reward=False,
+        use_smoothing=False,
+    )
+    return TrainConfig(**{**base, **changes})
+
+
 def build_config(
     env: str,
     assignments: Sequence[str] = (),

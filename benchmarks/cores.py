@@ -44,7 +44,6 @@ from jax.sharding import Mesh, NamedSharding
 from jax.sharding import PartitionSpec as P
 
 from std3_jax import trainer
-from std3_jax.config import TrainConfig
 from std3_jax.machine import machine_info
 from std3_jax.variants import make_hyperparams, stack
 
@@ -57,16 +56,7 @@ else:  # `python benchmarks/cores.py`: this folder is sys.path[0]
 _POLL_S = 0.05
 PROGRAMS = ("matmuls", "training")
 UNITS = {"matmuls": "GFLOP/s", "training": "env-steps/s"}
-# The peers' setup (benchmarks/peers.py): 400×300, batch 100, buffer 2e5, no normalisation.
-_CONFIG = TrainConfig(
-    env="pendulum",
-    warmup_steps=1000,
-    eval_every=1000,
-    total_steps=21_000,
-    normalize_obs=False,
-    normalize_reward=False,
-    use_smoothing=False,
-)
+_CONFIG = _common.peers_setup(total_steps=21_000)
 
 
 def _split(copies: int) -> NamedSharding:

@@ -21,7 +21,6 @@ from jax.sharding import PartitionSpec as P
 
 from benchmarks import _common
 from std3_jax import trainer
-from std3_jax.config import TrainConfig
 from std3_jax.machine import machine_info
 from std3_jax.variants import make_hyperparams
 
@@ -34,16 +33,7 @@ def main() -> None:
     parser.add_argument("--blocks", type=int, default=200)
     args = parser.parse_args()
     _common.setup_process(host_devices=2, compilation_cache=False)
-    config = TrainConfig(
-        env="pendulum",
-        batch_size=args.batch_size,
-        warmup_steps=1000,
-        eval_every=1000,
-        total_steps=2000,
-        normalize_obs=False,
-        normalize_reward=False,
-        use_smoothing=False,
-    )
+    config = _common.peers_setup(batch_size=args.batch_size, total_steps=2000)
     setup = trainer.make_setup(config)
     init = jax.jit(lambda k: trainer.init(setup, k, make_hyperparams(config, "td3")))
     state = jax.block_until_ready(init(jax.random.PRNGKey(0)))
