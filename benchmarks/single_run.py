@@ -13,11 +13,14 @@ peers' comparison (`issue 11`). Settings:
 - `no_eigen_threads`: the default with XLA's multi-threaded Eigen matmuls off
   (`--xla_cpu_multi_thread_eigen=false`), to see whether one run already uses both cores.
 
+`--repeats N` runs the settings in turn N times (A B A B …), so that a drift of a shared
+machine hits every setting alike; compare the medians.
+
 Prints one JSON document: per setting the process wall time, the compile time, the
 training time and the steady env-steps/s of real runs (from summary.json's `timing`), and
 the final return (so that no setting is compared on a run that does not learn).
 
-    python -m benchmarks.single_run [--seeds 1] [--total-steps 21000] [--out FILE]
+    python -m benchmarks.single_run [--seeds 1] [--settings …] [--repeats 1] [--out FILE]
 """
 
 from __future__ import annotations
@@ -98,18 +101,23 @@ def main() -> None:
     parser.add_argument("--settings", default=",".join(SETTINGS))
     parser.add_argument("--total-steps", type=int, default=21_000)
     parser.add_argument("--eval-every", type=int, default=5_000)
+    parser.add_argument("--repeats", type=int, default=1, help="rounds of all settings, in turn")
     parser.add_argument("--out", default=None, help="also write the JSON here")
     args = parser.parse_args()
+    if args.repeats < 1:
+        parser.error(f"--repeats must be >= 1, got {args.repeats}")
     settings = _common.choose_names(parser, args.settings, list(SETTINGS), "--settings")
     variants = _common.choose_names(parser, args.variants, list(VARIANTS), "--variants")
     seed_counts = _common.choose_counts(parser, args.seeds, "--seeds")
     rows: list[dict[str, Any]] = []
     for variant in variants:
         for seeds in seed_counts:
-            for setting in settings:
-                row = measure(setting, variant, seeds, args.total_steps, args.eval_every)
-                print(json.dumps(row), file=sys.stderr, flush=True)
-                rows.append(row)
+            for repeat in range(args.repeats):
+                for setting in settings:
+                    row = measure(setting, variant, seeds, args.total_steps, args.eval_every)
+                    row["repeat"] = repeat
+                    print(json.dumps(row), file=sys.stderr, flush=True)
+                    rows.append(row)
     report = {
         "benchmark": "single_run",
         "total_steps": args.total_steps,
