@@ -217,19 +217,17 @@ def main(argv: Sequence[str] | None = None) -> None:
     if args.rounds < 1:
         parser.error(f"--rounds must be >= 1, got {args.rounds}")
     _common.setup_process(host_devices=1, compilation_cache=False)
-    if args.compare_threefry:
-        row = compare_threefry(args.rounds)
-        report = {"benchmark": "op_profile", "machine": machine_info(), "threefry": row}
-        _common.emit_json(report, args.out)
-        return
-    built = programs()
-    rows = []
-    for name in chosen:
-        row = {"program": name, **profile(*built[name])}
-        print(row, flush=True)
-        rows.append(row)
-    report = {"benchmark": "op_profile", "machine": machine_info(), "rows": rows}
+    report: dict[str, Any] = {"benchmark": "op_profile", "machine": machine_info()}
     report["xla_flags"] = os.environ.get("XLA_FLAGS", "")
+    if args.compare_threefry:
+        report["threefry"] = compare_threefry(args.rounds)
+    else:
+        built = programs()
+        report["rows"] = []
+        for name in chosen:
+            row = {"program": name, **profile(*built[name])}
+            print(row, flush=True)
+            report["rows"].append(row)
     _common.emit_json(report, args.out)
 
 
