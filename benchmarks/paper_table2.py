@@ -149,7 +149,18 @@ SCALES: dict[str, dict[str, EnvPlan]] = {
                 },
                 groups=_SPLIT,
             ),
-            EnvPlan("inverted_pendulum_swingup", "quick", seeds=3, groups=_SPLIT),
+            # An evaluation every 1 000 steps, not the quick preset's 5 000: the last 20 % then
+            # holds 20 per seed and B = 5 picks the best quarter of them, the paper's ratio at
+            # its 500 000 steps with k_e = 5 000 (at 5 000 it holds 5 and selects nothing), and
+            # λ_k of the adaptive variants gets 95 updates, not 19: results/RESULTS.md and
+            # results/investigations/swingup_eval_every_5000 (the table's first run).
+            EnvPlan(
+                "inverted_pendulum_swingup",
+                "quick",
+                seeds=3,
+                changes={"eval_every": 1_000},
+                groups=_SPLIT,
+            ),
             EnvPlan("inverted_double_pendulum", "quick", seeds=3, groups=_SPLIT),
             # Three groups of three, about 35 min each; the adaptive ones last, so that
             # group 1's TD3 calibrates their band (presets.TD3_ROUGHNESS).
