@@ -274,22 +274,34 @@ def relative_cells(env_summary: Mapping[str, Any]) -> dict[str, dict[str, tuple[
     }
 
 
-def _machine_key(timing: Mapping[str, Any] | None) -> tuple[Any, ...] | None:
-    """What makes two groups' programs round alike: the CPU, the platform, JAX."""
-    machine = (timing or {}).get("machine")
-    if not machine:
-        return None
-    return tuple(machine.get(k) for k in ("processor", "machine", "platform", "jax"))
+_MACHINE_FIELDS = ("processor", "cpu_id", "simd", "machine", "platform", "jax")
+
+
+def _same_machine(first: Mapping[str, Any] | None, here: Mapping[str, Any] | None) -> bool:
+    """Whether two groups' timings name one machine, whose programs round alike: the same CPU
+    (name, family/model/stepping, SIMD extensions: `machine.cpu_identity`), platform and JAX.
+    Timings from before the CPU's identity was recorded cannot tell two CPUs of one name
+    apart (a masked "AMD EPYC" with AVX-512 or without), so they never count as the same."""
+    a, b = (first or {}).get("machine"), (here or {}).get("machine")
+    if not a or not b or a.get("cpu_id") is None or b.get("cpu_id") is None:
+        return False
+    return all(a.get(k) == b.get(k) for k in _MACHINE_FIELDS)
 
 
 def _machine_names(timings: Mapping[str, Mapping[str, Any]]) -> dict[str, str | None]:
-    """group → its processor, with the platform where two groups share a processor name
-    (two Intel Xeon hosts whose kernels differ may also round differently)."""
+    """group → its processor, with as many of the platform, the CPU's identity and its SIMD
+    extensions as it takes to tell the groups apart (two hosts of one processor name may
+    round differently)."""
     machines = {name: (t.get("machine") or {}) for name, t in sorted(timings.items())}
-    processors = [m.get("processor") for m in machines.values()]
-    if len(set(processors)) == len(processors):
-        return {name: m.get("processor") for name, m in machines.items()}
-    return {name: f"{m.get('processor')}, {m.get('platform')}" for name, m in machines.items()}
+    names: dict[str, str | None] = {}
+    for fields in (("processor",), ("processor", "platform"), _MACHINE_FIELDS):
+        names = {
+            name: ", ".join(str(m.get(k) or f"{k} not recorded") for k in fields)
+            for name, m in machines.items()
+        }
+        if len(set(names.values())) == len(names):
+            break
+    return names
 
 
 def load_env_results(env_dir: str, plan: EnvPlan) -> dict[str, Any] | None:
@@ -301,7 +313,8 @@ def load_env_results(env_dir: str, plan: EnvPlan) -> dict[str, Any] | None:
     come from the last group that trained it, so a rerun replaces the earlier groups' rows
     of its variants (`replaced` says which); TD3's come from the first group.
 
-    TD3's rows must be equal in every group trained on the same machine (one seed set). On
+    TD3's rows must be equal in every group trained on the same machine (`_same_machine`;
+    one seed set). On
     another machine XLA's CPU code may round differently (groups of the double pendulum
     trained on an Intel Xeon and on an AMD EPYC differ from the first evaluation on), so
     there they may differ, and `td3_per_group` is set: each group's variants are then
@@ -329,8 +342,7 @@ def load_env_results(env_dir: str, plan: EnvPlan) -> dict[str, Any] | None:
         group_rows = group_dir.read_metrics()
         mine = [r for r in group_rows if r["variant"] == "td3"]
         if groups and mine != groups[0]["td3_rows"]:
-            first, here = _machine_key(groups[0]["timing"]), _machine_key(timing)
-            if first is None or here is None or first == here:
+            if _same_machine(groups[0]["timing"], timing):
                 raise ValueError(
                     f"{path}: TD3's rows differ from the first group's, on the same machine "
                     "(not one seed set)"

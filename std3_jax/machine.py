@@ -22,6 +22,42 @@ def cpu_model() -> str:
     return platform.processor() or platform.machine()
 
 
+# The SIMD extensions XLA:CPU compiles for (x86 and Arm names as /proc/cpuinfo spells them).
+SIMD_FLAGS = (
+    "sse4_2", "avx", "avx2", "fma", "avx512f", "avx512bw", "avx512vl", "avx512_vnni",
+    "avx512_bf16", "amx_tile", "asimd", "sve", "sve2",
+)  # fmt: skip
+
+
+def cpu_identity(cpuinfo: str | None = None) -> dict[str, str | None]:
+    """The CPU's vendor, family/model/stepping and SIMD extensions (from /proc/cpuinfo).
+
+    Virtual machines often mask the model name ("AMD EPYC"), and two CPUs of one name can
+    compile one JAX program to code that rounds differently (with AVX-512 or without), so
+    this is what tells two machines apart. Fields that cannot be read are None."""
+    if cpuinfo is None:
+        try:
+            with open("/proc/cpuinfo") as f:
+                cpuinfo = f.read()
+        except OSError:
+            cpuinfo = ""
+    first: dict[str, str] = {}
+    for line in cpuinfo.splitlines():
+        if not line.strip():
+            if first:
+                break  # the first processor's block is enough
+            continue
+        name, _, value = line.partition(":")
+        first.setdefault(name.strip(), value.strip())
+    parts = [first.get(k) for k in ("vendor_id", "cpu family", "model", "stepping")]
+    cpu_id = None
+    if all(parts):
+        cpu_id = f"{parts[0]} {parts[1]}/{parts[2]}/{parts[3]}"
+    flags = (first.get("flags") or first.get("Features") or "").split()
+    simd = " ".join(f for f in SIMD_FLAGS if f in flags) if flags else None
+    return {"cpu_id": cpu_id, "simd": simd}
+
+
 LIBRARIES = ("std3-jax", "jax", "jaxlib", "flax", "optax", "brax", "chex", "orbax-checkpoint")
 
 
@@ -37,9 +73,11 @@ def library_versions() -> dict[str, str | None]:
 
 
 def machine_info() -> dict[str, Any]:
-    """CPU, core count, OS, Python and JAX versions, the JAX devices and the current load."""
+    """CPU (name, `cpu_identity`), core count, OS, Python and JAX versions, the JAX devices
+    and the current load."""
     return {
         "processor": cpu_model(),
+        **cpu_identity(),
         "machine": platform.machine(),
         "cpu_count": os.cpu_count(),
         "platform": platform.platform(),

@@ -11,6 +11,7 @@ import pytest
 
 from benchmarks import paper_table2 as t2
 from std3_jax import summary
+from std3_jax.machine import cpu_identity
 from std3_jax.rundir import read_metrics
 
 # Bold cells of the paper's Table 2, rows whose rounded values leave no tie at the border.
@@ -272,3 +273,28 @@ def test_the_cpu_pendulum_plan_is_the_papers_budget_with_the_band_calibrated_the
     _, variants, changes = plan.trained_groups()[1]
     config = t2.group_config(plan, t2.parse_args(["--envs", "pendulum"]), variants, changes)
     assert (config.rho_min, config.rho_max, config.total_steps) == (0.053, 0.059, 100_000)
+
+
+ZEN3 = "vendor_id\t: AuthenticAMD\ncpu family\t: 25\nmodel\t\t: 1\nmodel name\t: AMD EPYC\nstepping\t: 1\nflags\t\t: fpu sse4_2 avx fma avx2\n\nvendor_id\t: AuthenticAMD\n"  # noqa: E501
+ZEN4 = ZEN3.replace("model\t\t: 1", "model\t\t: 17").replace("avx2", "avx2 avx512f avx512bw")
+
+
+def test_cpu_identity_tells_two_cpus_of_one_masked_name_apart():
+    assert cpu_identity(ZEN3) == {"cpu_id": "AuthenticAMD 25/1/1", "simd": "sse4_2 avx avx2 fma"}
+    assert cpu_identity(ZEN4)["simd"] == "sse4_2 avx avx2 fma avx512f avx512bw"
+    assert cpu_identity("") == {"cpu_id": None, "simd": None}
+
+
+def test_groups_count_as_one_machine_only_when_the_cpu_identity_says_so():
+    def timing(cpuinfo: str | None) -> dict:
+        machine = {"processor": "AMD EPYC", "machine": "x86_64", "platform": "Linux-6", "jax": "0"}
+        return {"machine": machine | (cpu_identity(cpuinfo) if cpuinfo is not None else {})}
+
+    assert t2._same_machine(timing(ZEN3), timing(ZEN3))
+    assert not t2._same_machine(timing(ZEN3), timing(ZEN4))  # AVX-512 rounds differently
+    assert not t2._same_machine(timing(None), timing(ZEN3))  # a record from before cpu_id
+    assert not t2._same_machine(None, timing(ZEN3))
+    names = t2._machine_names({"group1": timing(None), "group2": timing(ZEN4)})
+    assert names["group1"].startswith("AMD EPYC, cpu_id not recorded")
+    assert "AuthenticAMD 25/17/1, sse4_2 avx avx2 fma avx512f avx512bw" in names["group2"]
+    assert t2._machine_names({"a": {"machine": {"processor": "X"}}}) == {"a": "X"}
