@@ -10,16 +10,33 @@ from typing import Any
 import jax
 
 
-def cpu_model() -> str:
-    """The CPU's model name (from /proc/cpuinfo where there is one)."""
+def _read_cpuinfo() -> str:
     try:
         with open("/proc/cpuinfo") as f:
-            for line in f:
-                if line.startswith("model name"):
-                    return line.split(":", 1)[1].strip()
+            return f.read()
     except OSError:
-        pass
-    return platform.processor() or platform.machine()
+        return ""
+
+
+def _first_processor(cpuinfo: str | None = None) -> dict[str, str]:
+    """The fields of the first processor's block of /proc/cpuinfo (or of `cpuinfo`); empty
+    where there is none."""
+    if cpuinfo is None:
+        cpuinfo = _read_cpuinfo()
+    fields: dict[str, str] = {}
+    for line in cpuinfo.splitlines():
+        if not line.strip():
+            if fields:
+                break  # the first processor's block is enough
+            continue
+        name, _, value = line.partition(":")
+        fields.setdefault(name.strip(), value.strip())
+    return fields
+
+
+def cpu_model(cpuinfo: str | None = None) -> str:
+    """The CPU's model name (from /proc/cpuinfo where there is one)."""
+    return _first_processor(cpuinfo).get("model name") or platform.processor() or platform.machine()
 
 
 # The SIMD extensions XLA:CPU compiles for (x86 and Arm names as /proc/cpuinfo spells them).
@@ -35,20 +52,7 @@ def cpu_identity(cpuinfo: str | None = None) -> dict[str, str | None]:
     Virtual machines often mask the model name ("AMD EPYC"), and two CPUs of one name can
     compile one JAX program to code that rounds differently (with AVX-512 or without), so
     this is what tells two machines apart. Fields that cannot be read are None."""
-    if cpuinfo is None:
-        try:
-            with open("/proc/cpuinfo") as f:
-                cpuinfo = f.read()
-        except OSError:
-            cpuinfo = ""
-    first: dict[str, str] = {}
-    for line in cpuinfo.splitlines():
-        if not line.strip():
-            if first:
-                break  # the first processor's block is enough
-            continue
-        name, _, value = line.partition(":")
-        first.setdefault(name.strip(), value.strip())
+    first = _first_processor(cpuinfo)
     parts = [first.get(k) for k in ("vendor_id", "cpu family", "model", "stepping")]
     cpu_id = None
     if all(parts):
@@ -75,9 +79,10 @@ def library_versions() -> dict[str, str | None]:
 def machine_info() -> dict[str, Any]:
     """CPU (name, `cpu_identity`), core count, OS, Python and JAX versions, the JAX devices
     and the current load."""
+    cpuinfo = _read_cpuinfo()
     return {
-        "processor": cpu_model(),
-        **cpu_identity(),
+        "processor": cpu_model(cpuinfo),
+        **cpu_identity(cpuinfo),
         "machine": platform.machine(),
         "cpu_count": os.cpu_count(),
         "platform": platform.platform(),

@@ -11,7 +11,7 @@ import pytest
 
 from benchmarks import paper_table2 as t2
 from std3_jax import summary
-from std3_jax.machine import cpu_identity
+from std3_jax.machine import cpu_identity, cpu_model
 from std3_jax.rundir import read_metrics
 
 # Bold cells of the paper's Table 2, rows whose rounded values leave no tie at the border.
@@ -283,6 +283,7 @@ def test_cpu_identity_tells_two_cpus_of_one_masked_name_apart():
     assert cpu_identity(ZEN3) == {"cpu_id": "AuthenticAMD 25/1/1", "simd": "sse4_2 avx avx2 fma"}
     assert cpu_identity(ZEN4)["simd"] == "sse4_2 avx avx2 fma avx512f avx512bw"
     assert cpu_identity("") == {"cpu_id": None, "simd": None}
+    assert cpu_model(ZEN3) == "AMD EPYC"  # the name, from the same first block
 
 
 def test_groups_count_as_one_machine_only_when_the_cpu_identity_says_so():
