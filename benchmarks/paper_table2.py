@@ -288,12 +288,12 @@ def _same_machine(first: Mapping[str, Any] | None, here: Mapping[str, Any] | Non
     return all(a.get(k) == b.get(k) for k in _MACHINE_FIELDS)
 
 
-def _machine_names(timings: Mapping[str, Mapping[str, Any]]) -> dict[str, str | None]:
+def _machine_names(timings: Mapping[str, Mapping[str, Any]]) -> dict[str, str]:
     """group → its processor, with as many of the platform, the CPU's identity and its SIMD
     extensions as it takes to tell the groups apart (two hosts of one processor name may
     round differently)."""
     machines = {name: (t.get("machine") or {}) for name, t in sorted(timings.items())}
-    names: dict[str, str | None] = {}
+    names: dict[str, str] = {}
     for fields in (("processor",), ("processor", "platform"), _MACHINE_FIELDS):
         names = {
             name: ", ".join(str(m.get(k) or f"{k} not recorded") for k in fields)
@@ -314,11 +314,10 @@ def load_env_results(env_dir: str, plan: EnvPlan) -> dict[str, Any] | None:
     of its variants (`replaced` says which); TD3's come from the first group.
 
     TD3's rows must be equal in every group trained on the same machine (`_same_machine`;
-    one seed set). On
-    another machine XLA's CPU code may round differently (groups of the double pendulum
-    trained on an Intel Xeon and on an AMD EPYC differ from the first evaluation on), so
-    there they may differ, and `td3_per_group` is set: each group's variants are then
-    compared with that group's own TD3 (`build_table`)."""
+    one seed set). On another machine XLA's CPU code may round differently (groups of the
+    double pendulum trained on an Intel Xeon and on an AMD EPYC differ from the first
+    evaluation on), so there they may differ, and `td3_per_group` is set: each group's
+    variants are then compared with that group's own TD3 (`build_table`)."""
     present = sorted(d for d in os.listdir(env_dir) if os.path.isdir(os.path.join(env_dir, d)))
     planned = plan.group_names()
     names = [n for n in planned if n in present] + [n for n in present if n not in planned]
