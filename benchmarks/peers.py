@@ -11,6 +11,11 @@ does not learn; then our ratio to each peer, and the scaling of vmapped seeds (1
 for us and for rejax.
 
     python -m benchmarks.peers [--seeds 1,2,4,8] [--repeats 1] [--out benchmarks/results_peers.json]
+    python -m benchmarks.peers --pool A.json B.json ...
+
+`--pool` measures nothing: it reads earlier reports and takes every repeat of every report
+that has all five 1-seed rows as one pass, then gives each pass's paired ratios and their
+medians over all passes, with STD3_C,fix's steady rate relative to TD3's in the same pass.
 
 `--repeats N` runs the five 1-seed rows N times in turn (rejax, sbx, SB3, ours, ours, then
 again), so that a drift of a shared machine hits every row alike; the ratios are then the
@@ -96,13 +101,63 @@ def ratios(rows: list[dict[str, Any]], repeats: int) -> dict[str, dict[str, Any]
     return result
 
 
+ONE_SEED_ROWS = ("rejax", "sbx", "sb3", "std3-jax td3", "std3-jax std3_c_fix")
+
+
+def pool(reports: dict[str, dict[str, Any]]) -> dict[str, Any]:
+    """Every complete repeat of the 1-seed rows in `reports` (name -> report) as one pass:
+    per pass, our td3's wall-time and steady ratios to each peer (> 1: ours is faster) and
+    STD3_C,fix's steady rate over TD3's; then the median of each over the passes."""
+    passes = []
+    for name, report in reports.items():
+        rows = [r for r in report["rows"] if r["seeds"] == 1]
+        for k in sorted({r.get("repeat", 0) for r in rows}):
+            mine = {r["peer"]: r for r in rows if r.get("repeat", 0) == k}
+            if all(p in mine for p in ONE_SEED_ROWS):
+                passes.append((name, k, mine))
+    if not passes:
+        raise ValueError("no report has a complete repeat of the five 1-seed rows")
+    ours_td3 = "std3-jax td3"
+    per_pass = []
+    for name, k, mine in passes:
+        td3 = mine[ours_td3]
+        entry: dict[str, Any] = {"report": name, "repeat": k, "td3_wall_s": td3["wall_s"]}
+        for peer_name in ("rejax", "sbx", "sb3"):
+            theirs = mine[peer_name]
+            entry[f"wall_vs_{peer_name}"] = round(theirs["wall_s"] / td3["wall_s"], 2)
+            steady = td3["steady_env_steps_per_s"] / theirs["steady_env_steps_per_s"]
+            entry[f"steady_vs_{peer_name}"] = round(steady, 2)
+        c_fix = mine["std3-jax std3_c_fix"]["steady_env_steps_per_s"]
+        entry["c_fix_steady_over_td3"] = round(c_fix / td3["steady_env_steps_per_s"], 3)
+        per_pass.append(entry)
+    keys = [k for k in per_pass[0] if k not in ("report", "repeat")]
+    medians = {k: round(statistics.median(p[k] for p in per_pass), 3) for k in keys}
+    return {"benchmark": "peers_pool", "passes": per_pass, "medians": medians}
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--total-steps", type=int, default=21_000)
     parser.add_argument("--seeds", default="1,2,4,8", help="vmapped seeds for the scaling rows")
     parser.add_argument("--repeats", type=int, default=1, help="rounds of the 1-seed rows")
     parser.add_argument("--out", default=None)
+    parser.add_argument(
+        "--pool", nargs="+", metavar="REPORT", help="pool earlier reports; measure nothing"
+    )
     args = parser.parse_args()
+    if args.pool:
+        reports = {}
+        for path in args.pool:
+            try:
+                with open(path) as f:
+                    reports[path] = json.load(f)
+            except (OSError, json.JSONDecodeError) as err:
+                parser.error(f"--pool: cannot read {path}: {err}")
+        try:
+            _common.emit_json(pool(reports), args.out)
+        except ValueError as err:
+            parser.error(f"--pool: {err}")
+        return
     seed_counts = _common.choose_counts(parser, args.seeds, "--seeds")
     if args.repeats < 1:
         parser.error(f"--repeats must be >= 1, got {args.repeats}")

@@ -73,3 +73,36 @@ def test_repeats_alternate_the_one_seed_rows_and_take_median_ratios(monkeypatch,
     assert order == [(n, k) for k in range(3) for n in names]
     rejax = report["ratios_ours_over_peer"]["std3-jax td3 / rejax"]
     assert rejax["wall_per_repeat"] == [3.0, 2.0, 4.0] and rejax["wall"] == 3.0
+
+
+def _pass(rejax_wall: float, c_fix_steady: float, repeat: int) -> list[dict]:
+    rows = [{**_row(n, 1), "repeat": repeat} for n in ("rejax", "sbx", "sb3", "std3-jax td3")]
+    rows[0]["wall_s"] = rejax_wall
+    c_fix = {**_row("std3-jax std3_c_fix", 1), "steady_env_steps_per_s": c_fix_steady}
+    return [*rows, {**c_fix, "repeat": repeat}]
+
+
+def test_pool_takes_every_complete_repeat_as_a_pass_and_the_median_over_them(tmp_path):
+    """Two reports: three complete passes (an interrupted repeat is left out); the pooled
+    ratios are the medians of the per-pass ratios."""
+    first = {"rows": _pass(30.0, 90.0, 0) + _pass(20.0, 100.0, 1)}
+    interrupted = {"rows": _pass(15.0, 80.0, 0) + _pass(99.0, 99.0, 1)[:3]}
+    result = peers.pool({"a.json": first, "b.json": interrupted})
+    assert [(p["report"], p["repeat"]) for p in result["passes"]] == [
+        ("a.json", 0), ("a.json", 1), ("b.json", 0)
+    ]  # fmt: skip
+    assert [p["wall_vs_rejax"] for p in result["passes"]] == [3.0, 2.0, 1.5]
+    assert result["medians"]["wall_vs_rejax"] == 2.0
+    assert result["medians"]["wall_vs_sb3"] == 1.0
+    assert result["medians"]["c_fix_steady_over_td3"] == 0.9
+    with pytest.raises(ValueError, match="no report"):
+        peers.pool({"b.json": {"rows": _pass(1.0, 1.0, 0)[:4]}})
+
+
+def test_pool_refuses_an_unreadable_report_in_one_line(monkeypatch, tmp_path, capsys):
+    missing = str(tmp_path / "missing.json")
+    monkeypatch.setattr(sys, "argv", ["peers", "--pool", missing])
+    with pytest.raises(SystemExit) as stop:
+        peers.main()
+    assert stop.value.code == 2
+    assert f"--pool: cannot read {missing}" in capsys.readouterr().err
