@@ -16,6 +16,8 @@ import time
 import numpy as np
 import pytest
 
+from benchmarks._common import subprocess_env
+
 TINY = [
     "--total-steps", "700", "--eval-every", "100", "--set", "warmup_steps=500",
     "--set", "eval_episodes=2", "--set", "batch_size=32", "--set", "buffer_size=1000",
@@ -25,8 +27,7 @@ REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
 def _env(devices: int | None, cache: str, **extra: str) -> dict[str, str]:
-    env = {k: v for k, v in os.environ.items() if not k.startswith(("JAX_", "XLA_"))}
-    env.update(XDG_CACHE_HOME=cache, PYTHONPATH=REPO, **extra)
+    env = subprocess_env(XDG_CACHE_HOME=cache, PYTHONPATH=REPO, **extra)
     if devices is not None:
         env["JAX_NUM_CPU_DEVICES"] = str(devices)
     return env

@@ -9,6 +9,8 @@ import sys
 
 import pytest
 
+from benchmarks._common import subprocess_env
+
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 TINY = [
     "--total-steps", "600", "--eval-every", "100", "--set", "warmup_steps=500",
@@ -19,8 +21,7 @@ TINY = [
 
 
 def _run(module: str, args: list[str], cache: str, devices: int) -> subprocess.CompletedProcess:
-    env = {k: v for k, v in os.environ.items() if not k.startswith(("JAX_", "XLA_"))}
-    env.update(XDG_CACHE_HOME=cache, PYTHONPATH=REPO, JAX_NUM_CPU_DEVICES=str(devices))
+    env = subprocess_env(XDG_CACHE_HOME=cache, PYTHONPATH=REPO, JAX_NUM_CPU_DEVICES=str(devices))
     return subprocess.run(
         [sys.executable, "-m", module, *args], capture_output=True, text=True, env=env, timeout=900
     )

@@ -10,10 +10,12 @@ import sys
 import jax
 import pytest
 
+from benchmarks._common import subprocess_env
 from std3_jax import experiment, runtime
 from std3_jax.config import TrainConfig
 from std3_jax.rundir import RunDir
 
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 TINY = TrainConfig(
     total_steps=700, warmup_steps=500, eval_every=100, eval_episodes=1, batch_size=16,
     buffer_size=700, actor_hidden=(8,), critic_hidden=(8,),
@@ -101,8 +103,9 @@ def test_use_xla_cpu_flags_adds_what_the_environment_does_not_set(monkeypatch, b
 # One vmapped train_chunk of a tiny TD3 run, its state donated as the CLI does: the copies
 # of buffer-sized arrays in the compiled program and a hash of the state after the chunk.
 _CHUNK_SCRIPT = """
-import hashlib, json, re
+import hashlib, json
 import jax, numpy as np
+from benchmarks.copy_insertion import buffer_copies
 from std3_jax import runtime, trainer
 from std3_jax.config import TrainConfig
 from std3_jax.variants import make_hyperparams, stack
@@ -116,8 +119,7 @@ init = jax.jit(jax.vmap(lambda k, h: trainer.init(setup, k, h)))
 state = init(jax.random.split(jax.random.PRNGKey(0), 1), stack([make_hyperparams(config, "td3")]))
 chunk = jax.jit(jax.vmap(lambda s: trainer.train_chunk(setup, s)[0]), donate_argnums=0)
 compiled = chunk.lower(state).compile()
-copy = re.compile(r"= f32\\[(\\d+,)?1000[\\],].*\\bcopy\\(")
-copies = sum(1 for line in compiled.as_text().splitlines() if copy.search(line))
+copies = buffer_copies(compiled.as_text(), config.buffer_size)
 leaves = jax.tree.leaves(compiled(state))
 digest = hashlib.sha256(b"".join(np.asarray(x).tobytes() for x in leaves)).hexdigest()
 print(json.dumps({"copies": copies, "state": digest}))
@@ -125,7 +127,7 @@ print(json.dumps({"copies": copies, "state": digest}))
 
 
 def _chunk_in_fresh_process(xla_flags: str | None) -> dict:
-    env = {k: v for k, v in os.environ.items() if not k.startswith(("JAX_", "XLA_"))}
+    env = subprocess_env(PYTHONPATH=REPO)
     if xla_flags is not None:
         env["XLA_FLAGS"] = xla_flags
     result = subprocess.run(
