@@ -5,12 +5,20 @@ paper's networks (400×300), batch 100 and buffer 2e5, on one XLA device and wit
 persistent compilation cache (so `compile_s` is a compile). Prints one JSON document.
 
     python -m benchmarks.throughput [--steps 1000] [--repeats 2] [--seeds 1,2,4]
+    python -m benchmarks.throughput --interleave [--repeats 9] ...
     python benchmarks/throughput.py ...   # the same
+
+By default each variant's chunks are timed one variant after the other. `--interleave`
+compiles every variant first, then times one chunk of each in turn, `--repeats` rounds: a
+drift of a shared machine then hits every variant alike, and each variant's overhead over
+TD3 is the median of the per-round paired ratios (each round's is kept too).
 """
 
 from __future__ import annotations
 
 import argparse
+import statistics
+import time
 from typing import Any
 
 import jax
@@ -50,6 +58,54 @@ def measure(config: TrainConfig, variant: str, num_seeds: int, repeats: int) -> 
     }
 
 
+def measure_interleaved(
+    config: TrainConfig, variants: list[str], num_seeds: int, repeats: int
+) -> list[dict[str, Any]]:
+    """Every variant compiled and warmed up, then `repeats` rounds of one timed chunk per
+    variant in turn; rates are means over the rounds, the overhead over TD3 (if measured)
+    the median of the rounds' paired ratios."""
+    runs = {}
+    for variant in variants:
+        variant_config = config.replace(use_smoothing=variant != "td3")
+        trainer = make_train(variant_config)
+        hparams = stack([make_hyperparams(variant_config, variant)] * num_seeds)
+        keys = jax.random.split(jax.random.PRNGKey(0), num_seeds)
+        state = jax.jit(jax.vmap(trainer.init))(keys, hparams)
+        chunk = jax.jit(jax.vmap(trainer.train_chunk), donate_argnums=0)
+        start = time.perf_counter()
+        compiled = chunk.lower(state).compile()
+        compile_s = time.perf_counter() - start
+        state = jax.block_until_ready(compiled(state)[0])  # the warm-up chunk
+        runs[variant] = [compiled, state, compile_s]
+    times: dict[str, list[float]] = {v: [] for v in variants}
+    for _ in range(repeats):
+        for variant in variants:
+            compiled, state = runs[variant][:2]
+            start = time.perf_counter()
+            runs[variant][1] = jax.block_until_ready(compiled(state)[0])
+            times[variant].append(time.perf_counter() - start)
+    env_steps = config.eval_every * num_seeds
+    ratio = config.updates_per_step / config.num_envs
+    rows = []
+    for variant in variants:
+        mean_s = statistics.fmean(times[variant])
+        row = {
+            "variant": variant,
+            "seeds": num_seeds,
+            "env_steps_per_s": round(env_steps / mean_s, 1),
+            "critic_updates_per_s": round(env_steps * ratio / mean_s, 1),
+            "actor_updates_per_s": round(env_steps * ratio / config.policy_delay / mean_s, 1),
+            "compile_s": round(runs[variant][2], 2),
+            "chunk_s_per_round": [round(t, 6) for t in times[variant]],
+        }
+        if "td3" in times:
+            paired = [100 * (t / b - 1) for t, b in zip(times[variant], times["td3"])]
+            row["overhead_vs_td3_pct"] = round(statistics.median(paired), 1)
+            row["overhead_vs_td3_pct_per_round"] = [round(x, 1) for x in paired]
+        rows.append(row)
+    return rows
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=1000, help="env steps per timed chunk")
@@ -59,7 +115,12 @@ def main() -> None:
     parser.add_argument("--env", default="pendulum")
     parser.add_argument("--num-envs", type=int, default=1, help="envs per run (replay ratio)")
     parser.add_argument("--updates-per-step", type=int, default=1, help="critic updates per step")
+    parser.add_argument(
+        "--interleave", action="store_true", help="time the variants' chunks in turn"
+    )
     args = parser.parse_args()
+    if args.repeats < 1:
+        parser.error(f"--repeats must be >= 1, got {args.repeats}")
     seed_counts = _common.choose_counts(parser, args.seeds, "--seeds")
     variants = _common.choose_names(parser, args.variants, list(VARIANTS), "--variants")
     _common.setup_process(host_devices=1, compilation_cache=False)
@@ -71,13 +132,18 @@ def main() -> None:
         num_envs=args.num_envs,
         updates_per_step=args.updates_per_step,
     )
-    results = [
-        measure(config, variant, n, args.repeats) for n in seed_counts for variant in variants
-    ]
+    if args.interleave:
+        results = [
+            r for n in seed_counts for r in measure_interleaved(config, variants, n, args.repeats)
+        ]
+    else:
+        results = [
+            measure(config, variant, n, args.repeats) for n in seed_counts for variant in variants
+        ]
     by_key = {(r["variant"], r["seeds"]): r for r in results}
     for r in results:
         base = by_key.get(("td3", r["seeds"]))
-        if base:
+        if base and "overhead_vs_td3_pct" not in r:
             r["overhead_vs_td3_pct"] = round(
                 100 * (base["env_steps_per_s"] / r["env_steps_per_s"] - 1), 1
             )
@@ -90,6 +156,7 @@ def main() -> None:
             "buffer": 200_000,
             "num_envs": args.num_envs,
             "updates_per_step": args.updates_per_step,
+            "interleave": args.interleave,
         },
         "results": results,
     }

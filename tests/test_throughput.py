@@ -1,0 +1,29 @@
+"""benchmarks/throughput.py --interleave: every variant's chunk timed in turn, each round."""
+
+from benchmarks import throughput
+from std3_jax.config import TrainConfig
+
+TINY = TrainConfig(
+    total_steps=400, warmup_steps=100, eval_every=100, batch_size=8, buffer_size=400,
+    actor_hidden=(8,), critic_hidden=(8,),
+)  # fmt: skip
+
+
+def test_interleaved_rounds_pair_each_variant_with_td3():
+    rows = throughput.measure_interleaved(TINY, ["td3", "std3_c_fix"], 2, 3)
+    assert [(r["variant"], r["seeds"]) for r in rows] == [("td3", 2), ("std3_c_fix", 2)]
+    td3, c_fix = rows
+    assert len(td3["chunk_s_per_round"]) == len(c_fix["chunk_s_per_round"]) == 3
+    assert td3["overhead_vs_td3_pct_per_round"] == [0.0, 0.0, 0.0]
+    paired = [
+        round(100 * (c / t - 1), 1)
+        for c, t in zip(c_fix["chunk_s_per_round"], td3["chunk_s_per_round"])
+    ]
+    for got, want in zip(c_fix["overhead_vs_td3_pct_per_round"], paired):
+        assert abs(got - want) <= 0.11  # both rounded to 0.1 %
+    # Mean rate over the rounds: 2 runs × 100 env steps per chunk.
+    mean_s = sum(td3["chunk_s_per_round"]) / 3
+    assert sorted(c_fix["overhead_vs_td3_pct_per_round"])[1] == c_fix["overhead_vs_td3_pct"]
+    assert abs(td3["env_steps_per_s"] - 200 / mean_s) <= 0.01 * td3["env_steps_per_s"] + 0.1
+    actor_rate = td3["critic_updates_per_s"] / TINY.policy_delay
+    assert abs(td3["actor_updates_per_s"] - actor_rate) <= 0.1
