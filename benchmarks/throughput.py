@@ -34,28 +34,41 @@ else:  # `python benchmarks/throughput.py`: this folder is sys.path[0]
     import _common
 
 
-def measure(config: TrainConfig, variant: str, num_seeds: int, repeats: int) -> dict[str, Any]:
-    """Rates of `repeats` chunks of `eval_every` steps (after a warm-up chunk), vmapped."""
+def _chunk_and_state(config: TrainConfig, variant: str, num_seeds: int) -> tuple[Any, Any]:
+    """The vmapped, donating `train_chunk` of `variant` and its initial state."""
     config = config.replace(use_smoothing=variant != "td3")  # TD3 compiled without R_smooth
     trainer = make_train(config)
     hparams = stack([make_hyperparams(config, variant)] * num_seeds)
     keys = jax.random.split(jax.random.PRNGKey(0), num_seeds)
     state = jax.block_until_ready(jax.jit(jax.vmap(trainer.init))(keys, hparams))
-    chunk = jax.jit(jax.vmap(trainer.train_chunk), donate_argnums=0)
-    timing = _common.time_jitted(
-        chunk, (state,), repeats=repeats, next_args=lambda out, _: (out[0],)
-    )
-    elapsed = timing.total_s  # all timed chunks, as the rates are means over them
-    env_steps = repeats * config.eval_every * num_seeds
+    return jax.jit(jax.vmap(trainer.train_chunk), donate_argnums=0), state
+
+
+def _rates(
+    config: TrainConfig, variant: str, num_seeds: int, chunk_s: float, compile_s: float
+) -> dict[str, Any]:
+    """Rates of one chunk of `eval_every` env steps per run that took `chunk_s` on average."""
+    env_steps = config.eval_every * num_seeds
     ratio = config.updates_per_step / config.num_envs  # critic updates per transition
     return {
         "variant": variant,
         "seeds": num_seeds,
-        "env_steps_per_s": round(env_steps / elapsed, 1),
-        "critic_updates_per_s": round(env_steps * ratio / elapsed, 1),
-        "actor_updates_per_s": round(env_steps * ratio / config.policy_delay / elapsed, 1),
-        "compile_s": round(timing.compile_s, 2),
+        "env_steps_per_s": round(env_steps / chunk_s, 1),
+        "critic_updates_per_s": round(env_steps * ratio / chunk_s, 1),
+        "actor_updates_per_s": round(env_steps * ratio / config.policy_delay / chunk_s, 1),
+        "compile_s": round(compile_s, 2),
     }
+
+
+def measure(config: TrainConfig, variant: str, num_seeds: int, repeats: int) -> dict[str, Any]:
+    """Rates of `repeats` chunks of `eval_every` steps (after a warm-up chunk), vmapped."""
+    chunk, state = _chunk_and_state(config, variant, num_seeds)
+    timing = _common.time_jitted(
+        chunk, (state,), repeats=repeats, next_args=lambda out, _: (out[0],)
+    )
+    # The rates are means over all timed chunks.
+    mean_s = statistics.fmean(timing.times_s)
+    return _rates(config, variant, num_seeds, mean_s, timing.compile_s)
 
 
 def measure_interleaved(
@@ -64,40 +77,25 @@ def measure_interleaved(
     """Every variant compiled and warmed up, then `repeats` rounds of one timed chunk per
     variant in turn; rates are means over the rounds, the overhead over TD3 (if measured)
     the median of the rounds' paired ratios."""
-    runs = {}
+    compiled, states, compile_s = {}, {}, {}
     for variant in variants:
-        variant_config = config.replace(use_smoothing=variant != "td3")
-        trainer = make_train(variant_config)
-        hparams = stack([make_hyperparams(variant_config, variant)] * num_seeds)
-        keys = jax.random.split(jax.random.PRNGKey(0), num_seeds)
-        state = jax.jit(jax.vmap(trainer.init))(keys, hparams)
-        chunk = jax.jit(jax.vmap(trainer.train_chunk), donate_argnums=0)
+        chunk, state = _chunk_and_state(config, variant, num_seeds)
         start = time.perf_counter()
-        compiled = chunk.lower(state).compile()
-        compile_s = time.perf_counter() - start
-        state = jax.block_until_ready(compiled(state)[0])  # the warm-up chunk
-        runs[variant] = [compiled, state, compile_s]
+        compiled[variant] = chunk.lower(state).compile()
+        compile_s[variant] = time.perf_counter() - start
+        states[variant] = jax.block_until_ready(compiled[variant](state)[0])  # warm-up chunk
     times: dict[str, list[float]] = {v: [] for v in variants}
     for _ in range(repeats):
         for variant in variants:
-            compiled, state = runs[variant][:2]
             start = time.perf_counter()
-            runs[variant][1] = jax.block_until_ready(compiled(state)[0])
+            states[variant] = jax.block_until_ready(compiled[variant](states[variant])[0])
             times[variant].append(time.perf_counter() - start)
-    env_steps = config.eval_every * num_seeds
-    ratio = config.updates_per_step / config.num_envs
     rows = []
     for variant in variants:
-        mean_s = statistics.fmean(times[variant])
-        row = {
-            "variant": variant,
-            "seeds": num_seeds,
-            "env_steps_per_s": round(env_steps / mean_s, 1),
-            "critic_updates_per_s": round(env_steps * ratio / mean_s, 1),
-            "actor_updates_per_s": round(env_steps * ratio / config.policy_delay / mean_s, 1),
-            "compile_s": round(runs[variant][2], 2),
-            "chunk_s_per_round": [round(t, 6) for t in times[variant]],
-        }
+        row = _rates(
+            config, variant, num_seeds, statistics.fmean(times[variant]), compile_s[variant]
+        )
+        row["chunk_s_per_round"] = [round(t, 6) for t in times[variant]]
         if "td3" in times:
             paired = [100 * (t / b - 1) for t, b in zip(times[variant], times["td3"])]
             row["overhead_vs_td3_pct"] = round(statistics.median(paired), 1)

@@ -27,3 +27,11 @@ def test_interleaved_rounds_pair_each_variant_with_td3():
     assert abs(td3["env_steps_per_s"] - 200 / mean_s) <= 0.01 * td3["env_steps_per_s"] + 0.1
     actor_rate = td3["critic_updates_per_s"] / TINY.policy_delay
     assert abs(td3["actor_updates_per_s"] - actor_rate) <= 0.1
+
+
+def test_one_variant_after_the_other_gives_the_same_fields():
+    row = throughput.measure(TINY, "std3_s_fix", 1, 2)
+    assert row["variant"] == "std3_s_fix" and row["seeds"] == 1
+    assert row["env_steps_per_s"] > 0 and row["compile_s"] > 0
+    actor_rate = row["critic_updates_per_s"] / TINY.policy_delay
+    assert abs(row["actor_updates_per_s"] - actor_rate) <= 0.1
