@@ -30,8 +30,9 @@ def test_interleaved_rounds_pair_each_variant_with_td3():
 
 
 def test_one_variant_after_the_other_gives_the_same_fields():
-    row = throughput.measure(TINY, "std3_s_fix", 1, 2)
-    assert row["variant"] == "std3_s_fix" and row["seeds"] == 1
+    # td3 at 2 seeds, the program the test above compiled: a hit in the suite's cache.
+    row = throughput.measure(TINY, "td3", 2, 2)
+    assert row["variant"] == "td3" and row["seeds"] == 2
     assert row["env_steps_per_s"] > 0 and row["compile_s"] > 0
     actor_rate = row["critic_updates_per_s"] / TINY.policy_delay
     assert abs(row["actor_updates_per_s"] - actor_rate) <= 0.1
