@@ -83,15 +83,23 @@ def ours(variant: str, seeds: int, total_steps: int) -> dict[str, Any]:
     }
 
 
+def paired(ours_row: dict[str, Any], peer_row: dict[str, Any]) -> tuple[float, float]:
+    """Ours over a peer measured in the same pass: (wall, steady), wall as theirs / ours and
+    steady env-steps/s as ours / theirs, so > 1 means ours is faster."""
+    wall = peer_row["wall_s"] / ours_row["wall_s"]
+    steady = ours_row["steady_env_steps_per_s"] / peer_row["steady_env_steps_per_s"]
+    return wall, steady
+
+
 def ratios(rows: list[dict[str, Any]], repeats: int) -> dict[str, dict[str, Any]]:
     """Our td3 over each peer, per repeat and the median over the repeats: steady
     env-steps/s (ours / theirs) and wall time (theirs / ours), so > 1 means ours is faster."""
     by = {(r["peer"], r.get("repeat", 0)): r for r in rows}
     result = {}
     for name in ("rejax", "sbx", "sb3"):
-        pairs = [(by[("std3-jax td3", k)], by[(name, k)]) for k in range(repeats)]
-        steady = [a["steady_env_steps_per_s"] / b["steady_env_steps_per_s"] for a, b in pairs]
-        wall = [b["wall_s"] / a["wall_s"] for a, b in pairs]
+        pairs = [paired(by[("std3-jax td3", k)], by[(name, k)]) for k in range(repeats)]
+        wall = [w for w, _ in pairs]
+        steady = [s for _, s in pairs]
         result[f"std3-jax td3 / {name}"] = {
             "steady": round(statistics.median(steady), 2),
             "wall": round(statistics.median(wall), 2),
@@ -123,9 +131,8 @@ def pool(reports: dict[str, dict[str, Any]]) -> dict[str, Any]:
         td3 = mine[ours_td3]
         entry: dict[str, Any] = {"report": name, "repeat": k, "td3_wall_s": td3["wall_s"]}
         for peer_name in ("rejax", "sbx", "sb3"):
-            theirs = mine[peer_name]
-            entry[f"wall_vs_{peer_name}"] = round(theirs["wall_s"] / td3["wall_s"], 2)
-            steady = td3["steady_env_steps_per_s"] / theirs["steady_env_steps_per_s"]
+            wall, steady = paired(td3, mine[peer_name])
+            entry[f"wall_vs_{peer_name}"] = round(wall, 2)
             entry[f"steady_vs_{peer_name}"] = round(steady, 2)
         c_fix = mine["std3-jax std3_c_fix"]["steady_env_steps_per_s"]
         entry["c_fix_steady_over_td3"] = round(c_fix / td3["steady_env_steps_per_s"], 3)
