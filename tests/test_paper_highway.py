@@ -1,6 +1,9 @@
-"""benchmarks/paper_highway.py end to end at a tiny budget: every piece trains (swept where
-the figure sweeps), Fig. 2's policies are driven from the run directory, the figures and
-highway.json are written, and Fig. 6's numbers recompute from the committed metrics.csv."""
+"""benchmarks/paper_highway.py end to end at a tiny budget: a piece of each figure trains
+(Fig. 6's swept), Fig. 2's policies are driven from the run directory, the figures and
+highway.json are written, and Fig. 6's numbers recompute from the committed metrics.csv.
+
+Two of the four pieces train here: each highway piece compiles for 30-40 s, and the other two
+driving pieces are the same code with other variants (the λ sweep is tested in test_sweep)."""
 
 import json
 import os
@@ -23,9 +26,11 @@ TINY = [
 
 def test_tiny_highway_run_writes_both_figures_from_raw_data(tmp_path):
     work, results = str(tmp_path / "work"), str(tmp_path / "results")
-    hw.main(["--scale", "paper", *TINY, "--work", work, "--results", results])
+    pieces = ["overtaking", "driving_penalty"]  # Fig. 2's, and a swept piece of Fig. 6
+    argv = ["--scale", "paper", *TINY, "--pieces", ",".join(pieces)]
+    hw.main([*argv, "--work", work, "--results", results])
     base = os.path.join(results, "paper", "highway")
-    assert sorted(os.listdir(base)) == sorted(p.name for p in hw.PIECES)
+    assert sorted(os.listdir(base)) == sorted(pieces)
     for name in ("fig2.png", "fig6.png"):
         assert os.path.getsize(os.path.join(results, name)) > 10_000
     with open(os.path.join(results, "highway.json")) as f:
@@ -41,12 +46,7 @@ def test_tiny_highway_run_writes_both_figures_from_raw_data(tmp_path):
     assert np.all(np.abs(trace) <= 1.0)
 
     fig6 = numbers["fig6"]
-    expected = ["td3"]
-    expected += [
-        sweep_lib.label("td3_reward_penalty", {"reward_penalty_weight": w}) for w in hw.W_S
-    ]
-    for variant in ("std3_s_lin", "std3_c_lin"):
-        expected += [sweep_lib.label(variant, {"lin_max_weight": m}) for m in hw.LAMBDA_M]
+    expected = [sweep_lib.label("td3_reward_penalty", {"reward_penalty_weight": w}) for w in hw.W_S]
     assert sorted(fig6) == sorted(expected)
     # The violins' numbers are the highway protocol applied to the committed metrics.csv.
     penalty_dir = os.path.join(base, "driving_penalty")
