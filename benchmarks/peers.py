@@ -48,6 +48,12 @@ PEERS_VENV = os.path.join(HERE, ".venv-peers")
 PEERS_PYTHON = os.path.join(PEERS_VENV, "bin", "python")
 
 
+PEERS = ("rejax", "sbx", "sb3")
+OUR_VARIANTS = ("td3", "std3_c_fix")  # ours as rows named "std3-jax VARIANT"
+OURS_TD3 = "std3-jax td3"  # the row every ratio is of
+ONE_SEED_ROWS = (*PEERS, *(f"std3-jax {v}" for v in OUR_VARIANTS))
+
+
 def ensure_peers_venv() -> None:
     """Create benchmarks/.venv-peers with the pinned peers if it does not exist."""
     if os.path.exists(PEERS_PYTHON):
@@ -96,20 +102,17 @@ def ratios(rows: list[dict[str, Any]], repeats: int) -> dict[str, dict[str, Any]
     env-steps/s (ours / theirs) and wall time (theirs / ours), so > 1 means ours is faster."""
     by = {(r["peer"], r.get("repeat", 0)): r for r in rows}
     result = {}
-    for name in ("rejax", "sbx", "sb3"):
-        pairs = [paired(by[("std3-jax td3", k)], by[(name, k)]) for k in range(repeats)]
+    for name in PEERS:
+        pairs = [paired(by[(OURS_TD3, k)], by[(name, k)]) for k in range(repeats)]
         wall = [w for w, _ in pairs]
         steady = [s for _, s in pairs]
-        result[f"std3-jax td3 / {name}"] = {
+        result[f"{OURS_TD3} / {name}"] = {
             "steady": round(statistics.median(steady), 2),
             "wall": round(statistics.median(wall), 2),
             "steady_per_repeat": [round(x, 2) for x in steady],
             "wall_per_repeat": [round(x, 2) for x in wall],
         }
     return result
-
-
-ONE_SEED_ROWS = ("rejax", "sbx", "sb3", "std3-jax td3", "std3-jax std3_c_fix")
 
 
 def pool(reports: dict[str, dict[str, Any]]) -> dict[str, Any]:
@@ -125,12 +128,11 @@ def pool(reports: dict[str, dict[str, Any]]) -> dict[str, Any]:
                 passes.append((name, k, mine))
     if not passes:
         raise ValueError("no report has a complete repeat of the five 1-seed rows")
-    ours_td3 = "std3-jax td3"
     per_pass = []
     for name, k, mine in passes:
-        td3 = mine[ours_td3]
+        td3 = mine[OURS_TD3]
         entry: dict[str, Any] = {"report": name, "repeat": k, "td3_wall_s": td3["wall_s"]}
-        for peer_name in ("rejax", "sbx", "sb3"):
+        for peer_name in PEERS:
             wall, steady = paired(td3, mine[peer_name])
             entry[f"wall_vs_{peer_name}"] = round(wall, 2)
             entry[f"steady_vs_{peer_name}"] = round(steady, 2)
@@ -188,9 +190,9 @@ def main() -> None:
             _common.write_json(report, args.out)
 
     for repeat in range(args.repeats):
-        for name in ("rejax", "sbx", "sb3"):
+        for name in PEERS:
             add("rows", {**peer(name, 1, steps), "repeat": repeat})
-        for variant in ("td3", "std3_c_fix"):
+        for variant in OUR_VARIANTS:
             add("rows", {**ours(variant, 1, steps), "repeat": repeat})
     report["ratios_ours_over_peer"] = ratios(report["rows"], args.repeats)
     for seeds in seed_counts:
