@@ -10,7 +10,8 @@ the steady env-steps/s, and each run's final return, so that nobody compares a r
 does not learn; then our ratio to each peer, and the scaling of vmapped seeds (1, 2, 4, 8)
 for us and for rejax.
 
-    python -m benchmarks.peers [--seeds 1,2,4,8] [--repeats 1] [--out benchmarks/results_peers.json]
+    python -m benchmarks.peers [--seeds 1,2,4,8] [--repeats 1] [--scaling-repeats 1]
+        [--out benchmarks/results_peers.json]
     python -m benchmarks.peers --pool A.json B.json ...
 
 `--pool` measures nothing: it reads earlier reports and takes every repeat of every report
@@ -19,7 +20,8 @@ medians over all passes, with STD3_C,fix's steady rate relative to TD3's in the 
 
 `--repeats N` runs the five 1-seed rows N times in turn (rejax, sbx, SB3, ours, ours, then
 again), so that a drift of a shared machine hits every row alike; the ratios are then the
-medians of the N paired ratios (each repeat's ratios are kept too).
+medians of the N paired ratios (each repeat's ratios are kept too). `--scaling-repeats M`
+does the same for the scaling rows (rejax and ours at each seed count, M times in turn).
 
 With `--out`, the report is rewritten after every row, so an interrupted run keeps what it
 measured (`"complete": false` until the last row).
@@ -97,28 +99,54 @@ def paired(ours_row: dict[str, Any], peer_row: dict[str, Any]) -> tuple[float, f
     return wall, steady
 
 
+def summarize(pairs: list[tuple[float, float]]) -> dict[str, Any]:
+    """(wall, steady) ratios of several passes: their medians, and each pass's."""
+    wall = [w for w, _ in pairs]
+    steady = [s for _, s in pairs]
+    return {
+        "steady": round(statistics.median(steady), 2),
+        "wall": round(statistics.median(wall), 2),
+        "steady_per_repeat": [round(x, 2) for x in steady],
+        "wall_per_repeat": [round(x, 2) for x in wall],
+    }
+
+
 def ratios(rows: list[dict[str, Any]], repeats: int) -> dict[str, dict[str, Any]]:
     """Our td3 over each peer, per repeat and the median over the repeats: steady
     env-steps/s (ours / theirs) and wall time (theirs / ours), so > 1 means ours is faster."""
     by = {(r["peer"], r.get("repeat", 0)): r for r in rows}
-    result = {}
-    for name in PEERS:
-        pairs = [paired(by[(OURS_TD3, k)], by[(name, k)]) for k in range(repeats)]
-        wall = [w for w, _ in pairs]
-        steady = [s for _, s in pairs]
-        result[f"{OURS_TD3} / {name}"] = {
-            "steady": round(statistics.median(steady), 2),
-            "wall": round(statistics.median(wall), 2),
-            "steady_per_repeat": [round(x, 2) for x in steady],
-            "wall_per_repeat": [round(x, 2) for x in wall],
-        }
-    return result
+    return {
+        f"{OURS_TD3} / {name}": summarize(
+            [paired(by[(OURS_TD3, k)], by[(name, k)]) for k in range(repeats)]
+        )
+        for name in PEERS
+    }
+
+
+def scaling_pairs(scaling_rows: list[dict[str, Any]]) -> dict[int, list[tuple[float, float]]]:
+    """Seeds -> (wall, steady) ratios of our td3 over rejax, one per repeat that has both
+    rows at that many seeds, in repeat order (a row without "repeat" is repeat 0)."""
+    by = {(r["peer"], r["seeds"], r.get("repeat", 0)): r for r in scaling_rows}
+    pairs: dict[int, list[tuple[float, float]]] = {}
+    for seeds, k in sorted({(seeds, k) for _, seeds, k in by}):
+        if ("rejax", seeds, k) in by and (OURS_TD3, seeds, k) in by:
+            pair = paired(by[(OURS_TD3, seeds, k)], by[("rejax", seeds, k)])
+            pairs.setdefault(seeds, []).append(pair)
+    return pairs
+
+
+def scaling_ratios(scaling_rows: list[dict[str, Any]]) -> dict[str, dict[str, Any]]:
+    """Our td3 over rejax at each vmapped seed count (> 1: ours is faster), per repeat and
+    the median over the repeats."""
+    return {f"{seeds} seeds": summarize(p) for seeds, p in scaling_pairs(scaling_rows).items()}
 
 
 def pool(reports: dict[str, dict[str, Any]]) -> dict[str, Any]:
     """Every complete repeat of the 1-seed rows in `reports` (name -> report) as one pass:
     per pass, our td3's wall-time and steady ratios to each peer (> 1: ours is faster) and
-    STD3_C,fix's steady rate over TD3's; then the median of each over the passes."""
+    STD3_C,fix's steady rate over TD3's; then the median of each over the passes. The
+    scaling rows pool the same way: every repeat with both rejax's and our td3's row at a
+    seed count is one pass of that count."""
     passes = []
     for name, report in reports.items():
         rows = [r for r in report["rows"] if r["seeds"] == 1]
@@ -141,7 +169,16 @@ def pool(reports: dict[str, dict[str, Any]]) -> dict[str, Any]:
         per_pass.append(entry)
     keys = [k for k in per_pass[0] if k not in ("report", "repeat")]
     medians = {k: round(statistics.median(p[k] for p in per_pass), 3) for k in keys}
-    return {"benchmark": "peers_pool", "passes": per_pass, "medians": medians}
+    scaling: dict[int, list[tuple[float, float]]] = {}
+    for report in reports.values():
+        for seeds, pairs in scaling_pairs(report.get("seed_scaling", [])).items():
+            scaling.setdefault(seeds, []).extend(pairs)
+    return {
+        "benchmark": "peers_pool",
+        "passes": per_pass,
+        "medians": medians,
+        "scaling_vs_rejax": {f"{n} seeds": summarize(p) for n, p in sorted(scaling.items())},
+    }
 
 
 def main() -> None:
@@ -149,6 +186,7 @@ def main() -> None:
     parser.add_argument("--total-steps", type=int, default=21_000)
     parser.add_argument("--seeds", default="1,2,4,8", help="vmapped seeds for the scaling rows")
     parser.add_argument("--repeats", type=int, default=1, help="rounds of the 1-seed rows")
+    parser.add_argument("--scaling-repeats", type=int, default=1, help="rounds of the scaling rows")
     parser.add_argument("--out", default=None)
     parser.add_argument(
         "--pool", nargs="+", metavar="REPORT", help="pool earlier reports; measure nothing"
@@ -170,6 +208,8 @@ def main() -> None:
     seed_counts = _common.choose_counts(parser, args.seeds, "--seeds")
     if args.repeats < 1:
         parser.error(f"--repeats must be >= 1, got {args.repeats}")
+    if args.scaling_repeats < 1:
+        parser.error(f"--scaling-repeats must be >= 1, got {args.scaling_repeats}")
     ensure_peers_venv()
     steps = args.total_steps
     report: dict[str, Any] = {
@@ -195,11 +235,13 @@ def main() -> None:
         for variant in OUR_VARIANTS:
             add("rows", {**ours(variant, 1, steps), "repeat": repeat})
     report["ratios_ours_over_peer"] = ratios(report["rows"], args.repeats)
-    for seeds in seed_counts:
-        if seeds == 1:
-            continue
-        add("seed_scaling", peer("rejax", seeds, steps))
-        add("seed_scaling", ours("td3", seeds, steps))
+    for repeat in range(args.scaling_repeats):
+        for seeds in seed_counts:
+            if seeds == 1:
+                continue
+            add("seed_scaling", {**peer("rejax", seeds, steps), "repeat": repeat})
+            add("seed_scaling", {**ours("td3", seeds, steps), "repeat": repeat})
+    report["scaling_ratios"] = scaling_ratios(report["seed_scaling"])
     report["complete"] = True
     _common.emit_json(report, args.out)
 

@@ -106,3 +106,44 @@ def test_pool_refuses_an_unreadable_report_in_one_line(monkeypatch, tmp_path, ca
         peers.main()
     assert stop.value.code == 2
     assert f"--pool: cannot read {missing}" in capsys.readouterr().err
+
+
+def test_scaling_repeats_alternate_the_scaling_rows_and_pool_with_their_pairs(
+    monkeypatch, tmp_path
+):
+    """Two rounds of the 4-seed rows, in turn; the ratio is the median of the paired ones,
+    and --pool takes each round (and an old report's unnumbered row) as one pass."""
+    out = tmp_path / "peers.json"
+    argv = ["peers", "--seeds", "1,4", "--scaling-repeats", "2", "--out", str(out)]
+    monkeypatch.setattr(sys, "argv", argv)
+    monkeypatch.setattr(peers, "ensure_peers_venv", lambda: None)
+    walls = iter([80.0, 60.0])  # rejax's 4-seed wall time in each round
+
+    def fake_peer(name: str, seeds: int, total_steps: int) -> dict:
+        row = _row(name, seeds)
+        return {**row, "wall_s": next(walls)} if seeds == 4 else row
+
+    monkeypatch.setattr(peers, "peer", fake_peer)
+    monkeypatch.setattr(peers, "ours", lambda v, s, t: _row(f"std3-jax {v}", s))
+    peers.main()
+    report = json.loads(out.read_text())
+    order = [(r["peer"], r["seeds"], r["repeat"]) for r in report["seed_scaling"]]
+    assert order == [(n, 4, k) for k in range(2) for n in ("rejax", "std3-jax td3")]
+    four = report["scaling_ratios"]["4 seeds"]
+    assert four["wall_per_repeat"] == [2.0, 1.5] and four["wall"] == 1.75
+    old = {
+        "rows": _pass(10.0, 100.0, 0),
+        "seed_scaling": [_row("rejax", 4), _row("std3-jax td3", 4)],
+    }
+    pooled = peers.pool({"new.json": report, "old.json": old})["scaling_vs_rejax"]
+    assert pooled["4 seeds"]["wall_per_repeat"] == [2.0, 1.5, 1.0]
+    assert pooled["4 seeds"]["wall"] == 1.5
+    assert "2 seeds" not in pooled
+
+
+def test_scaling_repeats_below_one_are_refused(monkeypatch, capsys):
+    monkeypatch.setattr(sys, "argv", ["peers", "--scaling-repeats", "0"])
+    with pytest.raises(SystemExit) as stop:
+        peers.main()
+    assert stop.value.code == 2
+    assert "--scaling-repeats must be >= 1, got 0" in capsys.readouterr().err
