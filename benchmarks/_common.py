@@ -16,6 +16,7 @@ from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 import jax
+import numpy as np
 
 from std3_jax import presets, runtime
 from std3_jax.config import TrainConfig, parse_overrides
@@ -153,6 +154,26 @@ def time_jitted(
         output = jax.block_until_ready(compiled(*args))
         times.append(time.perf_counter() - start)
     return Timing(compile_s, warmup_s, tuple(times), output)
+
+
+def median_interval(values: Sequence[float], confidence: float = 0.95) -> list[float] | None:
+    """The percentile-bootstrap interval of the median of `values` (10 000 resamples, seeded,
+    so the same values give the same interval), or None below two values. On a shared box
+    one pass can be off by 50 %: the interval says how far the median itself can move."""
+    if len(values) < 2:
+        return None
+    # scipy comes with jax (one of jax's own dependencies).
+    from scipy import stats
+
+    result = stats.bootstrap(
+        (np.asarray(values, dtype=float),),
+        np.median,
+        confidence_level=confidence,
+        method="percentile",
+        n_resamples=10_000,
+        rng=0,
+    )
+    return [float(result.confidence_interval.low), float(result.confidence_interval.high)]
 
 
 def write_json(report: Any, path: str, indent: int = 2) -> None:

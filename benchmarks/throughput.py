@@ -11,7 +11,8 @@ persistent compilation cache (so `compile_s` is a compile). Prints one JSON docu
 By default each variant's chunks are timed one variant after the other. `--interleave`
 compiles every variant first, then times one chunk of each in turn, `--repeats` rounds: a
 drift of a shared machine then hits every variant alike, and each variant's overhead over
-TD3 is the median of the per-round paired ratios (each round's is kept too).
+TD3 is the median of the per-round paired ratios (each round's is kept too), with the
+95 % bootstrap interval of that median (`overhead_vs_td3_pct_ci95`).
 """
 
 from __future__ import annotations
@@ -99,6 +100,8 @@ def measure_interleaved(
         if "td3" in times:
             paired = [100 * (t / b - 1) for t, b in zip(times[variant], times["td3"])]
             row["overhead_vs_td3_pct"] = round(statistics.median(paired), 1)
+            interval = _common.median_interval(paired)
+            row["overhead_vs_td3_pct_ci95"] = interval and [round(x, 1) for x in interval]
             row["overhead_vs_td3_pct_per_round"] = [round(x, 1) for x in paired]
         rows.append(row)
     return rows

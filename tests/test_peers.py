@@ -37,7 +37,8 @@ def test_an_interrupted_run_keeps_its_rows(monkeypatch, tmp_path):
         ("rejax", 2), ("std3-jax td3", 2)
     ]  # fmt: skip
     assert report["ratios_ours_over_peer"]["std3-jax td3 / sbx"] == {
-        "steady": 1.0, "wall": 1.0, "steady_per_repeat": [1.0], "wall_per_repeat": [1.0]
+        "steady": 1.0, "wall": 1.0, "steady_per_repeat": [1.0], "wall_per_repeat": [1.0],
+        "steady_ci95": None, "wall_ci95": None,
     }  # fmt: skip
 
 
@@ -95,6 +96,9 @@ def test_pool_takes_every_complete_repeat_as_a_pass_and_the_median_over_them(tmp
     assert result["medians"]["wall_vs_rejax"] == 2.0
     assert result["medians"]["wall_vs_sb3"] == 1.0
     assert result["medians"]["c_fix_steady_over_td3"] == 0.9
+    # The median of three resampled passes is one of them: its interval lies within them.
+    low, high = result["medians_ci95"]["wall_vs_rejax"]
+    assert 1.5 <= low <= 2.0 <= high <= 3.0 and result["medians_ci95"]["wall_vs_sb3"] == [1, 1]
     with pytest.raises(ValueError, match="no report"):
         peers.pool({"b.json": {"rows": _pass(1.0, 1.0, 0)[:4]}})
 
@@ -131,6 +135,7 @@ def test_scaling_repeats_alternate_the_scaling_rows_and_pool_with_their_pairs(
     assert order == [(n, 4, k) for k in range(2) for n in ("rejax", "std3-jax td3")]
     four = report["scaling_ratios"]["4 seeds"]
     assert four["wall_per_repeat"] == [2.0, 1.5] and four["wall"] == 1.75
+    assert four["wall_ci95"] == [1.5, 2.0]
     old = {
         "rows": _pass(10.0, 100.0, 0),
         "seed_scaling": [_row("rejax", 4), _row("std3-jax td3", 4)],

@@ -24,6 +24,9 @@ def test_interleaved_rounds_pair_each_variant_with_td3():
     # Mean rate over the rounds: 2 runs × 100 env steps per chunk.
     mean_s = sum(td3["chunk_s_per_round"]) / 3
     assert sorted(c_fix["overhead_vs_td3_pct_per_round"])[1] == c_fix["overhead_vs_td3_pct"]
+    low, high = c_fix["overhead_vs_td3_pct_ci95"]
+    rounds = c_fix["overhead_vs_td3_pct_per_round"]
+    assert min(rounds) <= low <= c_fix["overhead_vs_td3_pct"] <= high <= max(rounds)
     assert abs(td3["env_steps_per_s"] - 200 / mean_s) <= 0.01 * td3["env_steps_per_s"] + 0.1
     actor_rate = td3["critic_updates_per_s"] / TINY.policy_delay
     assert abs(td3["actor_updates_per_s"] - actor_rate) <= 0.1
