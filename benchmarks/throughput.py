@@ -6,18 +6,21 @@ persistent compilation cache (so `compile_s` is a compile). Prints one JSON docu
 
     python -m benchmarks.throughput [--steps 1000] [--repeats 2] [--seeds 1,2,4]
     python -m benchmarks.throughput --interleave [--repeats 9] ...
+    python -m benchmarks.throughput --pool A.json B.json ...
     python benchmarks/throughput.py ...   # the same
 
 By default each variant's chunks are timed one variant after the other. `--interleave`
 compiles every variant first, then times one chunk of each in turn, `--repeats` rounds: a
 drift of a shared machine then hits every variant alike, and each variant's overhead over
 TD3 is the median of the per-round paired ratios (each round's is kept too), with the
-95 % bootstrap interval of that median (`overhead_vs_td3_pct_ci95`).
+95 % bootstrap interval of that median (`overhead_vs_td3_pct_ci95`). `--pool A.json B.json`
+measures nothing: it pools the paired rounds of earlier `--interleave` reports of one setup.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import statistics
 import time
 from typing import Any
@@ -107,6 +110,44 @@ def measure_interleaved(
     return rows
 
 
+def pool(reports: dict[str, dict[str, Any]]) -> dict[str, Any]:
+    """The paired rounds of several `--interleave` reports (name -> report) of one setup,
+    per variant and seed count: the median overhead over TD3 of all their rounds, with its
+    95 % bootstrap interval, and each report's own median. A ValueError if the reports'
+    setups differ or none has paired rounds."""
+    for name, report in reports.items():
+        if not isinstance(report, dict) or not {"config", "results"} <= report.keys():
+            raise ValueError(f"{name} is not a throughput report")
+    configs = {json.dumps(r["config"], sort_keys=True) for r in reports.values()}
+    if len(configs) > 1:
+        raise ValueError(f"the reports measured different setups: {sorted(configs)}")
+    rounds: dict[tuple[str, int], list[float]] = {}
+    per_report: dict[tuple[str, int], dict[str, float]] = {}
+    for name, report in reports.items():
+        for row in report["results"]:
+            if row["variant"] == "td3" or "overhead_vs_td3_pct_per_round" not in row:
+                continue
+            key = (row["variant"], row["seeds"])
+            rounds.setdefault(key, []).extend(row["overhead_vs_td3_pct_per_round"])
+            per_report.setdefault(key, {})[name] = row["overhead_vs_td3_pct"]
+    if not rounds:
+        raise ValueError("no report has paired rounds (measured with --interleave)")
+    pooled = []
+    for (variant, seeds), values in rounds.items():
+        interval = _common.median_interval(values)
+        pooled.append(
+            {
+                "variant": variant,
+                "seeds": seeds,
+                "rounds": len(values),
+                "overhead_vs_td3_pct": round(statistics.median(values), 1),
+                "overhead_vs_td3_pct_ci95": interval and [round(x, 1) for x in interval],
+                "overhead_vs_td3_pct_per_report": per_report[(variant, seeds)],
+            }
+        )
+    return {"benchmark": "throughput_pool", "config": json.loads(configs.pop()), "pooled": pooled}
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=1000, help="env steps per timed chunk")
@@ -119,7 +160,23 @@ def main() -> None:
     parser.add_argument(
         "--interleave", action="store_true", help="time the variants' chunks in turn"
     )
+    parser.add_argument(
+        "--pool", nargs="+", metavar="REPORT", help="pool --interleave reports; measure nothing"
+    )
     args = parser.parse_args()
+    if args.pool:
+        reports = {}
+        for path in args.pool:
+            try:
+                with open(path) as f:
+                    reports[path] = json.load(f)
+            except (OSError, json.JSONDecodeError) as err:
+                parser.error(f"--pool: cannot read {path}: {err}")
+        try:
+            _common.emit_json(pool(reports), indent=1)
+        except ValueError as err:
+            parser.error(f"--pool: {err}")
+        return
     if args.repeats < 1:
         parser.error(f"--repeats must be >= 1, got {args.repeats}")
     seed_counts = _common.choose_counts(parser, args.seeds, "--seeds")

@@ -1,5 +1,9 @@
 """benchmarks/throughput.py --interleave: every variant's chunk timed in turn, each round."""
 
+import sys
+
+import pytest
+
 from benchmarks import throughput
 from std3_jax.config import TrainConfig
 
@@ -39,3 +43,39 @@ def test_one_variant_after_the_other_gives_the_same_fields():
     assert row["env_steps_per_s"] > 0 and row["compile_s"] > 0
     actor_rate = row["critic_updates_per_s"] / TINY.policy_delay
     assert abs(row["actor_updates_per_s"] - actor_rate) <= 0.1
+
+
+def _report(overheads: list[float], **config) -> dict:
+    rows = [
+        {"variant": "td3", "seeds": 1, "overhead_vs_td3_pct_per_round": [0.0] * len(overheads)},
+        {
+            "variant": "std3_c_fix",
+            "seeds": 1,
+            "overhead_vs_td3_pct": sorted(overheads)[len(overheads) // 2],
+            "overhead_vs_td3_pct_per_round": overheads,
+        },
+    ]
+    return {"config": {"env": "pendulum", **config}, "results": rows}
+
+
+def test_pool_takes_the_median_of_every_paired_round_of_the_reports():
+    result = throughput.pool({"a": _report([1.0, 5.0, 9.0]), "b": _report([2.0, 30.0])})
+    (c_fix,) = result["pooled"]  # td3's own rows are left out
+    assert c_fix["variant"] == "std3_c_fix" and c_fix["rounds"] == 5
+    assert c_fix["overhead_vs_td3_pct"] == 5.0
+    assert c_fix["overhead_vs_td3_pct_per_report"] == {"a": 5.0, "b": 30.0}
+    low, high = c_fix["overhead_vs_td3_pct_ci95"]
+    assert 1.0 <= low <= 5.0 <= high <= 30.0
+
+
+def test_pool_refuses_reports_of_other_setups_or_without_rounds(monkeypatch, capsys):
+    with pytest.raises(ValueError, match="different setups"):
+        throughput.pool({"a": _report([1.0, 2.0]), "b": _report([1.0, 2.0], num_envs=4)})
+    sequential = {"config": {}, "results": [{"variant": "std3_c_fix", "seeds": 1}]}
+    with pytest.raises(ValueError, match="no report has paired rounds"):
+        throughput.pool({"a": sequential})
+    monkeypatch.setattr(sys, "argv", ["throughput", "--pool", "/nonexistent.json"])
+    with pytest.raises(SystemExit) as stop:
+        throughput.main()
+    assert stop.value.code == 2
+    assert "--pool: cannot read /nonexistent.json" in capsys.readouterr().err
