@@ -11,6 +11,7 @@ import tempfile
 os.environ.setdefault("XLA_PYTHON_CLIENT_PREALLOCATE", "false")
 
 import jax  # noqa: E402
+import pytest  # noqa: E402
 
 jax.config.update(
     "jax_compilation_cache_dir",
@@ -20,3 +21,20 @@ jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
 jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
 # Two host devices, as the CLI uses on a 2-core machine: experiment tests run sharded.
 jax.config.update("jax_num_cpu_devices", 2)
+
+_CACHE_OPTIONS = ("jax_compilation_cache_dir", "jax_persistent_cache_min_compile_time_secs")
+
+
+@pytest.fixture(autouse=True)
+def _keep_the_suite_cache_options():
+    """The CLI's and the paper benchmarks' `main` set up the process as a user's run does:
+    the compile cache's options and `XLA_FLAGS`. Put the suite's back after each test."""
+    options = {name: getattr(jax.config, name) for name in _CACHE_OPTIONS}
+    xla_flags = os.environ.get("XLA_FLAGS")
+    yield
+    for name, value in options.items():
+        jax.config.update(name, value)
+    if xla_flags is None:
+        os.environ.pop("XLA_FLAGS", None)
+    else:
+        os.environ["XLA_FLAGS"] = xla_flags

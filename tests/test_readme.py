@@ -6,6 +6,7 @@ import re
 import subprocess
 import sys
 
+from benchmarks._common import subprocess_env
 from std3_jax import experiment
 from std3_jax.config import TrainConfig
 
@@ -32,12 +33,11 @@ def test_readme_python_api_snippet_runs(tmp_path):
         "total_steps=600, warmup_steps=500, eval_every=100, eval_episodes=1, batch_size=16,"
         " buffer_size=600, actor_hidden=(8,), critic_hidden=(8,)",
     ).replace('"runs/pendulum"', repr(run))
-    env = {k: v for k, v in os.environ.items() if not k.startswith("JAX_")}
     result = subprocess.run(
         [sys.executable, "-c", code],
         capture_output=True,
         text=True,
-        env={**env, "PYTHONPATH": REPO},
+        env=subprocess_env(PYTHONPATH=REPO),
         timeout=600,
     )
     assert result.returncode == 0, result.stderr
@@ -59,7 +59,6 @@ def test_every_other_readme_python_block_runs_as_written(tmp_path):
     config = TrainConfig(total_steps=600, warmup_steps=500, eval_every=100, **tiny)
     run = str(tmp_path / "runs" / "pendulum")
     experiment.run(config, "td3,std3_c_lin", 1, run, progress=False, make_plots=False)
-    env = {k: v for k, v in os.environ.items() if not k.startswith("JAX_")}
     outputs = []
     for block in blocks:
         code = block.replace("1024", "8")
@@ -68,7 +67,7 @@ def test_every_other_readme_python_block_runs_as_written(tmp_path):
             capture_output=True,
             text=True,
             cwd=tmp_path,
-            env={**env, "PYTHONPATH": REPO, "MPLBACKEND": "Agg"},
+            env=subprocess_env(PYTHONPATH=REPO, MPLBACKEND="Agg"),
             timeout=600,
         )
         assert result.returncode == 0, f"{block}\n{result.stderr[-3000:]}"
