@@ -156,10 +156,13 @@ def time_jitted(
     return Timing(compile_s, warmup_s, tuple(times), output)
 
 
-def median_interval(values: Sequence[float], confidence: float = 0.95) -> list[float] | None:
+def median_interval(
+    values: Sequence[float], digits: int | None = None, confidence: float = 0.95
+) -> list[float] | None:
     """The percentile-bootstrap interval of the median of `values` (10 000 resamples, seeded,
-    so the same values give the same interval), or None below two values. On a shared box
-    one pass can be off by 50 %: the interval says how far the median itself can move."""
+    so the same values give the same interval), rounded to `digits` if given; None below two
+    values. On a shared box one pass can be off by 50 %: the interval says how far the
+    median itself can move."""
     if len(values) < 2:
         return None
     # scipy comes with jax (one of jax's own dependencies).
@@ -173,7 +176,8 @@ def median_interval(values: Sequence[float], confidence: float = 0.95) -> list[f
         n_resamples=10_000,
         rng=0,
     )
-    return [float(result.confidence_interval.low), float(result.confidence_interval.high)]
+    bounds = [float(result.confidence_interval.low), float(result.confidence_interval.high)]
+    return bounds if digits is None else [round(x, digits) for x in bounds]
 
 
 def write_json(report: Any, path: str, indent: int = 2) -> None:

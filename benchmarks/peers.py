@@ -104,18 +104,13 @@ def summarize(pairs: list[tuple[float, float]]) -> dict[str, Any]:
     bootstrap interval of each median (None for one pass)."""
     wall = [w for w, _ in pairs]
     steady = [s for _, s in pairs]
-
-    def interval(values: list[float]) -> list[float] | None:
-        found = _common.median_interval(values)
-        return found and [round(x, 2) for x in found]
-
     return {
         "steady": round(statistics.median(steady), 2),
         "wall": round(statistics.median(wall), 2),
         "steady_per_repeat": [round(x, 2) for x in steady],
         "wall_per_repeat": [round(x, 2) for x in wall],
-        "steady_ci95": interval(steady),
-        "wall_ci95": interval(wall),
+        "steady_ci95": _common.median_interval(steady, digits=2),
+        "wall_ci95": _common.median_interval(wall, digits=2),
     }
 
 
@@ -153,9 +148,8 @@ def pool(reports: dict[str, dict[str, Any]]) -> dict[str, Any]:
     """Every complete repeat of the 1-seed rows in `reports` (name -> report) as one pass:
     per pass, our td3's wall-time and steady ratios to each peer (> 1: ours is faster) and
     STD3_C,fix's steady rate over TD3's; then the median of each over the passes, with its
-    95 % bootstrap interval. The
-    scaling rows pool the same way: every repeat with both rejax's and our td3's row at a
-    seed count is one pass of that count."""
+    95 % bootstrap interval. The scaling rows pool the same way: every repeat with both
+    rejax's and our td3's row at a seed count is one pass of that count."""
     passes = []
     for name, report in reports.items():
         rows = [r for r in report["rows"] if r["seeds"] == 1]
@@ -178,10 +172,7 @@ def pool(reports: dict[str, dict[str, Any]]) -> dict[str, Any]:
         per_pass.append(entry)
     keys = [k for k in per_pass[0] if k not in ("report", "repeat")]
     medians = {k: round(statistics.median(p[k] for p in per_pass), 3) for k in keys}
-    intervals = {}
-    for k in keys:
-        interval = _common.median_interval([p[k] for p in per_pass])
-        intervals[k] = interval and [round(x, 3) for x in interval]
+    intervals = {k: _common.median_interval([p[k] for p in per_pass], digits=3) for k in keys}
     scaling: dict[int, list[tuple[float, float]]] = {}
     for report in reports.values():
         for seeds, pairs in scaling_pairs(report.get("seed_scaling", [])).items():

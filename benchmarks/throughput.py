@@ -103,8 +103,7 @@ def measure_interleaved(
         if "td3" in times:
             paired = [100 * (t / b - 1) for t, b in zip(times[variant], times["td3"])]
             row["overhead_vs_td3_pct"] = round(statistics.median(paired), 1)
-            interval = _common.median_interval(paired)
-            row["overhead_vs_td3_pct_ci95"] = interval and [round(x, 1) for x in interval]
+            row["overhead_vs_td3_pct_ci95"] = _common.median_interval(paired, digits=1)
             row["overhead_vs_td3_pct_per_round"] = [round(x, 1) for x in paired]
         rows.append(row)
     return rows
@@ -134,14 +133,13 @@ def pool(reports: dict[str, dict[str, Any]]) -> dict[str, Any]:
         raise ValueError("no report has paired rounds (measured with --interleave)")
     pooled = []
     for (variant, seeds), values in rounds.items():
-        interval = _common.median_interval(values)
         pooled.append(
             {
                 "variant": variant,
                 "seeds": seeds,
                 "rounds": len(values),
                 "overhead_vs_td3_pct": round(statistics.median(values), 1),
-                "overhead_vs_td3_pct_ci95": interval and [round(x, 1) for x in interval],
+                "overhead_vs_td3_pct_ci95": _common.median_interval(values, digits=1),
                 "overhead_vs_td3_pct_per_report": per_report[(variant, seeds)],
             }
         )
