@@ -180,6 +180,19 @@ def median_interval(
     return bounds if digits is None else [round(x, digits) for x in bounds]
 
 
+def read_reports(parser: argparse.ArgumentParser, paths: Sequence[str]) -> dict[str, Any]:
+    """Path -> report of earlier JSON reports (`--pool`); one that cannot be read is a
+    one-line argparse error."""
+    reports = {}
+    for path in paths:
+        try:
+            with open(path) as f:
+                reports[path] = json.load(f)
+        except (OSError, json.JSONDecodeError) as err:
+            parser.error(f"--pool: cannot read {path}: {err}")
+    return reports
+
+
 def write_json(report: Any, path: str, indent: int = 2) -> None:
     """Write `report` as JSON to `path` (through a temporary file, then a rename)."""
     write_atomic(path, json.dumps(report, indent=indent) + "\n")

@@ -163,13 +163,7 @@ def main() -> None:
     )
     args = parser.parse_args()
     if args.pool:
-        reports = {}
-        for path in args.pool:
-            try:
-                with open(path) as f:
-                    reports[path] = json.load(f)
-            except (OSError, json.JSONDecodeError) as err:
-                parser.error(f"--pool: cannot read {path}: {err}")
+        reports = _common.read_reports(parser, args.pool)
         try:
             _common.emit_json(pool(reports), indent=1)
         except ValueError as err:
