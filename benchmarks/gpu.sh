@@ -1,12 +1,15 @@
 #!/usr/bin/env bash
-# The GPU check, a few minutes on one accelerator: vmapped seeds from 1 to 256 on pendulum and
-# on Brax hopper (mjx), the replay ratio, the roofline and a single run through the CLI.
+# The GPU check on one accelerator: vmapped seeds from 1 to 256 on pendulum and on Brax hopper
+# (mjx), the replay ratio, the roofline and a single run through the CLI (a few minutes), then
+# the peers at 1, 16 and 256 seeds (PEERS=0 leaves them out; not yet timed on a GPU: on the
+# 2-core CPU box their 1-seed rows alone take about 17 min).
 #
 #   bash benchmarks/gpu.sh            # writes benchmarks/results_gpu/*.json
-#   OUT=/tmp/gpu bash benchmarks/gpu.sh
+#   OUT=/tmp/gpu PEERS=0 bash benchmarks/gpu.sh
 #
-# Every script prints the machine it ran on (machine_info). Peers are not in it yet: they need
-# benchmarks/peers.py, which does not exist yet.
+# Every script prints the machine it ran on (machine_info). The peers' venv gets jax[cuda12]
+# at its own jax version, so that rejax and sbx run on the GPU as ours does (JAX_EXTRA picks
+# another pip extra); Stable-Baselines3 stays on CPU torch, as on the CPU box.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 OUT=${OUT:-benchmarks/results_gpu}
@@ -22,4 +25,8 @@ SEEDS=1,4,16,64,256
     --steps 1024 --repeats 2 > "$OUT/throughput_pendulum_16_envs.json"
 "$PY" -m benchmarks.roofline --batch-sizes 100,256 > "$OUT/roofline.json"
 "$PY" -m benchmarks.single_run --settings default,exact > "$OUT/single_run.json"
+if [ "${PEERS:-1}" != 0 ]; then
+    "$PY" -m benchmarks.peers --seeds 1,16,256 --peers-jax-extra "${JAX_EXTRA:-cuda12}" \
+        --out "$OUT/peers.json"
+fi
 echo "wrote $OUT"

@@ -32,6 +32,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import statistics
 import subprocess
 import sys
@@ -56,14 +57,23 @@ OURS_TD3 = "std3-jax td3"  # the row every ratio is of
 ONE_SEED_ROWS = (*PEERS, *(f"std3-jax {v}" for v in OUR_VARIANTS))
 
 
-def ensure_peers_venv() -> None:
-    """Create benchmarks/.venv-peers with the pinned peers if it does not exist."""
-    if os.path.exists(PEERS_PYTHON):
-        return
-    subprocess.run([sys.executable, "-m", "venv", PEERS_VENV], check=True)
+def ensure_peers_venv(jax_extra: str | None = None) -> None:
+    """Create benchmarks/.venv-peers with the pinned peers if it does not exist. With
+    `jax_extra` (e.g. "cuda12"), also install `jax[jax_extra]` at the venv's own jax
+    version, so that rejax and sbx run on the accelerator as ours does."""
     pip = [PEERS_PYTHON, "-m", "pip", "install", "-q"]
-    subprocess.run([*pip, "torch==2.13.0"], check=True)
-    subprocess.run([*pip, "-r", os.path.join(HERE, "requirements-peers.txt")], check=True)
+    if not os.path.exists(PEERS_PYTHON):
+        subprocess.run([sys.executable, "-m", "venv", PEERS_VENV], check=True)
+        subprocess.run([*pip, "torch==2.13.0"], check=True)
+        subprocess.run([*pip, "-r", os.path.join(HERE, "requirements-peers.txt")], check=True)
+    if jax_extra:
+        version = subprocess.run(
+            [PEERS_PYTHON, "-c", "import jax; print(jax.__version__)"],
+            capture_output=True,
+            text=True,
+            check=True,
+        ).stdout.strip()
+        subprocess.run([*pip, f"jax[{jax_extra}]=={version}"], check=True)
 
 
 def peer(name: str, seeds: int, total_steps: int) -> dict[str, Any]:
@@ -194,6 +204,12 @@ def main() -> None:
     parser.add_argument("--scaling-repeats", type=int, default=1, help="rounds of the scaling rows")
     parser.add_argument("--out", default=None)
     parser.add_argument(
+        "--peers-jax-extra",
+        default=None,
+        metavar="EXTRA",
+        help="also install jax[EXTRA] in the peers' venv, e.g. cuda12 on an NVIDIA GPU",
+    )
+    parser.add_argument(
         "--pool", nargs="+", metavar="REPORT", help="pool earlier reports; measure nothing"
     )
     args = parser.parse_args()
@@ -209,7 +225,10 @@ def main() -> None:
         parser.error(f"--repeats must be >= 1, got {args.repeats}")
     if args.scaling_repeats < 1:
         parser.error(f"--scaling-repeats must be >= 1, got {args.scaling_repeats}")
-    ensure_peers_venv()
+    extra = args.peers_jax_extra
+    if extra is not None and not re.fullmatch(r"[a-z0-9_-]+(,[a-z0-9_-]+)*", extra):
+        parser.error(f"--peers-jax-extra must be pip extras such as cuda12, got {extra!r}")
+    ensure_peers_venv(extra)
     steps = args.total_steps
     report: dict[str, Any] = {
         "benchmark": "peers",

@@ -61,7 +61,7 @@ def test_a_bad_list_stops_the_benchmark_before_it_starts(
     monkeypatch.setattr(
         _common, "setup_process", lambda *a, **k: pytest.fail("started after a bad list")
     )
-    monkeypatch.setattr(peers, "ensure_peers_venv", lambda: pytest.fail("installed peers"))
+    monkeypatch.setattr(peers, "ensure_peers_venv", lambda extra: pytest.fail("installed peers"))
     with pytest.raises(SystemExit) as exit_info:
         module.main()
     assert exit_info.value.code == 2

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import subprocess
 import sys
 
 import pytest
@@ -17,7 +18,7 @@ def _row(name: str, seeds: int) -> dict:
 def test_an_interrupted_run_keeps_its_rows(monkeypatch, tmp_path):
     out = tmp_path / "peers.json"
     monkeypatch.setattr(sys, "argv", ["peers", "--seeds", "1,2,4", "--out", str(out)])
-    monkeypatch.setattr(peers, "ensure_peers_venv", lambda: None)
+    monkeypatch.setattr(peers, "ensure_peers_venv", lambda extra: None)
 
     def fake_peer(name: str, seeds: int, total_steps: int) -> dict:
         if seeds == 4:
@@ -45,7 +46,7 @@ def test_an_interrupted_run_keeps_its_rows(monkeypatch, tmp_path):
 def test_a_finished_run_is_marked_complete(monkeypatch, tmp_path):
     out = tmp_path / "peers.json"
     monkeypatch.setattr(sys, "argv", ["peers", "--seeds", "1,2", "--out", str(out)])
-    monkeypatch.setattr(peers, "ensure_peers_venv", lambda: None)
+    monkeypatch.setattr(peers, "ensure_peers_venv", lambda extra: None)
     monkeypatch.setattr(peers, "peer", lambda n, s, t: _row(n, s))
     monkeypatch.setattr(peers, "ours", lambda v, s, t: _row(f"std3-jax {v}", s))
     peers.main()
@@ -59,7 +60,7 @@ def test_repeats_alternate_the_one_seed_rows_and_take_median_ratios(monkeypatch,
     out = tmp_path / "peers.json"
     argv = ["peers", "--seeds", "1", "--repeats", "3", "--out", str(out)]
     monkeypatch.setattr(sys, "argv", argv)
-    monkeypatch.setattr(peers, "ensure_peers_venv", lambda: None)
+    monkeypatch.setattr(peers, "ensure_peers_venv", lambda extra: None)
     walls = iter([30.0, 20.0, 40.0])  # rejax's wall time in each repeat
 
     def fake_peer(name: str, seeds: int, total_steps: int) -> dict:
@@ -120,7 +121,7 @@ def test_scaling_repeats_alternate_the_scaling_rows_and_pool_with_their_pairs(
     out = tmp_path / "peers.json"
     argv = ["peers", "--seeds", "1,4", "--scaling-repeats", "2", "--out", str(out)]
     monkeypatch.setattr(sys, "argv", argv)
-    monkeypatch.setattr(peers, "ensure_peers_venv", lambda: None)
+    monkeypatch.setattr(peers, "ensure_peers_venv", lambda extra: None)
     walls = iter([80.0, 60.0])  # rejax's 4-seed wall time in each round
 
     def fake_peer(name: str, seeds: int, total_steps: int) -> dict:
@@ -152,3 +153,31 @@ def test_scaling_repeats_below_one_are_refused(monkeypatch, capsys):
         peers.main()
     assert stop.value.code == 2
     assert "--scaling-repeats must be >= 1, got 0" in capsys.readouterr().err
+
+
+def test_the_peers_venv_gets_the_accelerator_jax_at_its_own_version(monkeypatch, tmp_path):
+    """An existing venv is kept; --peers-jax-extra adds jax[EXTRA] pinned to its jax."""
+    python = tmp_path / "python"
+    python.write_text("")
+    monkeypatch.setattr(peers, "PEERS_PYTHON", str(python))
+    commands = []
+
+    def fake_run(command, **kwargs):
+        commands.append(command)
+        return subprocess.CompletedProcess(command, 0, stdout="0.10.2\n", stderr="")
+
+    monkeypatch.setattr(peers.subprocess, "run", fake_run)
+    peers.ensure_peers_venv(None)
+    assert commands == []  # nothing to install
+    peers.ensure_peers_venv("cuda12")
+    assert commands[-1] == [str(python), "-m", "pip", "install", "-q", "jax[cuda12]==0.10.2"]
+    assert len(commands) == 2  # the version query, then the install
+
+
+def test_a_bad_jax_extra_is_refused_before_anything_installs(monkeypatch, capsys):
+    monkeypatch.setattr(sys, "argv", ["peers", "--peers-jax-extra", "cuda12; rm -rf"])
+    monkeypatch.setattr(peers, "ensure_peers_venv", lambda extra: pytest.fail("installed"))
+    with pytest.raises(SystemExit) as stop:
+        peers.main()
+    assert stop.value.code == 2
+    assert "--peers-jax-extra must be pip extras" in capsys.readouterr().err
