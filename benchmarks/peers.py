@@ -23,6 +23,9 @@ again), so that a drift of a shared machine hits every row alike; the ratios are
 medians of the N paired ratios (each repeat's ratios are kept too). `--scaling-repeats M`
 does the same for the scaling rows (rejax and ours at each seed count, M times in turn).
 
+On a GPU, `--peers-jax-extra cuda12` also installs jax[cuda12] in the peers' venv (at its
+own jax version), so that rejax and sbx run on the GPU as ours does; SB3 stays on CPU torch.
+
 With `--out`, the report is rewritten after every row, so an interrupted run keeps what it
 measured (`"complete": false` until the last row).
 """
