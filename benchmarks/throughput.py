@@ -117,7 +117,8 @@ def pool(reports: dict[str, dict[str, Any]]) -> dict[str, Any]:
     for name, report in reports.items():
         if not isinstance(report, dict) or not {"config", "results"} <= report.keys():
             raise ValueError(f"{name} is not a throughput report")
-    configs = {json.dumps(r["config"], sort_keys=True) for r in reports.values()}
+    # Reports from before "steps" was recorded timed chunks of the default 1 000 steps.
+    configs = {json.dumps({"steps": 1000, **r["config"]}, sort_keys=True) for r in reports.values()}
     if len(configs) > 1:
         raise ValueError(f"the reports measured different setups: {sorted(configs)}")
     rounds: dict[tuple[str, int], list[float]] = {}
@@ -201,6 +202,7 @@ def main() -> None:
         "machine": machine_info(),
         "config": {
             "env": args.env,
+            "steps": args.steps,
             "hidden": [400, 300],
             "batch": 100,
             "buffer": 200_000,

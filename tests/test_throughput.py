@@ -71,6 +71,10 @@ def test_pool_takes_the_median_of_every_paired_round_of_the_reports():
 def test_pool_refuses_reports_of_other_setups_or_without_rounds(monkeypatch, capsys):
     with pytest.raises(ValueError, match="different setups"):
         throughput.pool({"a": _report([1.0, 2.0]), "b": _report([1.0, 2.0], num_envs=4)})
+    with pytest.raises(ValueError, match="different setups"):  # no "steps": 1 000
+        throughput.pool({"a": _report([1.0, 2.0]), "b": _report([1.0, 2.0], steps=250)})
+    both = throughput.pool({"a": _report([1.0, 2.0]), "b": _report([3.0, 4.0], steps=1000)})
+    assert both["pooled"][0]["rounds"] == 4
     sequential = {"config": {}, "results": [{"variant": "std3_c_fix", "seeds": 1}]}
     with pytest.raises(ValueError, match="no report has paired rounds"):
         throughput.pool({"a": sequential})
