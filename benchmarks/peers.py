@@ -55,9 +55,16 @@ PEERS_PYTHON = os.path.join(PEERS_VENV, "bin", "python")
 
 
 PEERS = ("rejax", "sbx", "sb3")
-OUR_VARIANTS = ("td3", "std3_c_fix")  # ours as rows named "std3-jax VARIANT"
-OURS_TD3 = "std3-jax td3"  # the row every ratio is of
-ONE_SEED_ROWS = (*PEERS, *(f"std3-jax {v}" for v in OUR_VARIANTS))
+OUR_VARIANTS = ("td3", "std3_c_fix")
+
+
+def our_row(variant: str) -> str:
+    """The name of our row for `variant`."""
+    return f"std3-jax {variant}"
+
+
+OURS_TD3 = our_row("td3")  # the row every ratio is of
+ONE_SEED_ROWS = (*PEERS, *map(our_row, OUR_VARIANTS))
 
 
 def ensure_peers_venv(jax_extra: str | None = None) -> None:
@@ -95,7 +102,7 @@ def ours(variant: str, seeds: int, total_steps: int) -> dict[str, Any]:
     """Our CLI, default layout, with the same setup."""
     row = single_run.measure("default", variant, seeds, total_steps, 5_000)
     return {
-        "peer": f"std3-jax {variant}",
+        "peer": our_row(variant),
         "seeds": seeds,
         "wall_s": row["process_wall_s"],
         "compile_s": row["compile_s"],
@@ -180,7 +187,7 @@ def pool(reports: dict[str, dict[str, Any]]) -> dict[str, Any]:
             wall, steady = paired(td3, mine[peer_name])
             entry[f"wall_vs_{peer_name}"] = round(wall, 2)
             entry[f"steady_vs_{peer_name}"] = round(steady, 2)
-        c_fix = mine["std3-jax std3_c_fix"]["steady_env_steps_per_s"]
+        c_fix = mine[our_row("std3_c_fix")]["steady_env_steps_per_s"]
         entry["c_fix_steady_over_td3"] = round(c_fix / td3["steady_env_steps_per_s"], 3)
         per_pass.append(entry)
     keys = [k for k in per_pass[0] if k not in ("report", "repeat")]
