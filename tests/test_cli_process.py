@@ -84,6 +84,8 @@ def finished_run(tmp_path_factory, cache) -> str:
     result = _cli([*TINY, "--variant", "td3,std3_c_adapt", "--seeds", "2", "--out", out], cache)
     assert result.returncode == 0, result.stderr
     assert "std3_c_adapt" in result.stdout  # the summary table
+    with open(os.path.join(out, "run.log")) as f:  # what the other-count tests open
+        assert "2 of 2 devices (cpu:0, cpu:1), 4 runs on the run axis" in f.read()
     return out
 
 
