@@ -172,7 +172,12 @@ def pool(reports: dict[str, dict[str, Any]]) -> dict[str, Any]:
     rejax's and our td3's row at a seed count is one pass of that count."""
     passes = []
     for name, report in reports.items():
-        rows = [r for r in report["rows"] if r["seeds"] == 1]
+        rows = report.get("rows") if isinstance(report, dict) else None
+        if not isinstance(rows, list) or not all(
+            isinstance(r, dict) and {"peer", "seeds"} <= r.keys() for r in rows
+        ):
+            raise ValueError(f"{name} is not a peers report: it needs rows with peer and seeds")
+        rows = [r for r in rows if r["seeds"] == 1]
         for k in sorted({r.get("repeat", 0) for r in rows}):
             mine = {r["peer"]: r for r in rows if r.get("repeat", 0) == k}
             if all(p in mine for p in ONE_SEED_ROWS):

@@ -102,6 +102,10 @@ def test_pool_takes_every_complete_repeat_as_a_pass_and_the_median_over_them(tmp
     assert 1.5 <= low <= 2.0 <= high <= 3.0 and result["medians_ci95"]["wall_vs_sb3"] == [1, 1]
     with pytest.raises(ValueError, match="no report"):
         peers.pool({"b.json": {"rows": _pass(1.0, 1.0, 0)[:4]}})
+    throughput_report = {"config": {}, "results": [{"variant": "td3", "seeds": 1}]}
+    for malformed in ([], throughput_report, {"rows": [{"peer": "rejax"}]}):
+        with pytest.raises(ValueError, match="x.json is not a peers report"):
+            peers.pool({"a.json": first, "x.json": malformed})
 
 
 def test_pool_refuses_an_unreadable_report_in_one_line(monkeypatch, tmp_path, capsys):

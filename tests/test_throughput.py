@@ -75,6 +75,9 @@ def test_pool_refuses_reports_of_other_setups_or_without_rounds(monkeypatch, cap
         throughput.pool({"a": _report([1.0, 2.0]), "b": _report([1.0, 2.0], steps=250)})
     both = throughput.pool({"a": _report([1.0, 2.0]), "b": _report([3.0, 4.0], steps=1000)})
     assert both["pooled"][0]["rounds"] == 4
+    for malformed in ([], {"config": {}}, {"config": {}, "results": [{"seeds": 1}]}):
+        with pytest.raises(ValueError, match="is not a throughput report"):
+            throughput.pool({"a": _report([1.0, 2.0]), "x.json": malformed})
     sequential = {"config": {}, "results": [{"variant": "std3_c_fix", "seeds": 1}]}
     with pytest.raises(ValueError, match="no report has paired rounds"):
         throughput.pool({"a": sequential})
