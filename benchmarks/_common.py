@@ -193,6 +193,23 @@ def read_reports(parser: argparse.ArgumentParser, paths: Sequence[str]) -> dict[
     return reports
 
 
+MACHINE_FIELDS = ("processor", "cpu_id", "simd", "cpu_count")
+
+
+def common_machine(reports: Mapping[str, Any]) -> dict[str, Any]:
+    """The machine (`MACHINE_FIELDS` of each report's `machine_info`) that every report in
+    `reports` (name -> report) was measured on. A ValueError if they differ (a report that
+    does not say counts as another machine): timings from two machines make no median."""
+    machines = {}
+    for name, report in reports.items():
+        recorded = report.get("machine") or {}
+        machines[name] = {field: recorded.get(field) for field in MACHINE_FIELDS}
+    if len({json.dumps(m, sort_keys=True) for m in machines.values()}) > 1:
+        seen = "; ".join(f"{n}: {m['processor']} ({m['cpu_id']})" for n, m in machines.items())
+        raise ValueError(f"the reports were measured on different machines: {seen}")
+    return next(iter(machines.values()))
+
+
 def write_json(report: Any, path: str, indent: int = 2) -> None:
     """Write `report` as JSON to `path` (through a temporary file, then a rename)."""
     write_atomic(path, json.dumps(report, indent=indent) + "\n")

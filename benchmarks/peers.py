@@ -17,6 +17,7 @@ for us and for rejax.
 `--pool` measures nothing: it reads earlier reports and takes every repeat of every report
 that has all five 1-seed rows as one pass, then gives each pass's paired ratios and their
 medians over all passes, with STD3_C,fix's steady rate relative to TD3's in the same pass.
+It refuses reports measured on different machines (`machine_info`'s CPU and core count).
 
 `--repeats N` runs the five 1-seed rows N times in turn (rejax, sbx, SB3, ours, ours, then
 again), so that a drift of a shared machine hits every row alike; the ratios are then the
@@ -169,7 +170,8 @@ def pool(reports: dict[str, dict[str, Any]]) -> dict[str, Any]:
     per pass, our td3's wall-time and steady ratios to each peer (> 1: ours is faster) and
     STD3_C,fix's steady rate over TD3's; then the median of each over the passes, with its
     95 % bootstrap interval. The scaling rows pool the same way: every repeat with both
-    rejax's and our td3's row at a seed count is one pass of that count."""
+    rejax's and our td3's row at a seed count is one pass of that count. A ValueError if a
+    report is malformed, the reports' machines differ, or no repeat is complete."""
     passes = []
     for name, report in reports.items():
         rows = report.get("rows") if isinstance(report, dict) else None
@@ -184,6 +186,7 @@ def pool(reports: dict[str, dict[str, Any]]) -> dict[str, Any]:
                 passes.append((name, k, mine))
     if not passes:
         raise ValueError("no report has a complete repeat of the five 1-seed rows")
+    machine = _common.common_machine(reports)
     per_pass = []
     for name, k, mine in passes:
         td3 = mine[OURS_TD3]
@@ -204,6 +207,7 @@ def pool(reports: dict[str, dict[str, Any]]) -> dict[str, Any]:
             scaling.setdefault(seeds, []).extend(pairs)
     return {
         "benchmark": "peers_pool",
+        "machine": machine,
         "passes": per_pass,
         "medians": medians,
         "medians_ci95": intervals,

@@ -14,7 +14,8 @@ compiles every variant first, then times one chunk of each in turn, `--repeats` 
 drift of a shared machine then hits every variant alike, and each variant's overhead over
 TD3 is the median of the per-round paired ratios (each round's is kept too), with the
 95 % bootstrap interval of that median (`overhead_vs_td3_pct_ci95`). `--pool A.json B.json`
-measures nothing: it pools the paired rounds of earlier `--interleave` reports of one setup.
+measures nothing: it pools the paired rounds of earlier `--interleave` reports of one setup,
+measured on one machine (`machine_info`'s CPU and core count).
 """
 
 from __future__ import annotations
@@ -113,7 +114,7 @@ def pool(reports: dict[str, dict[str, Any]]) -> dict[str, Any]:
     """The paired rounds of several `--interleave` reports (name -> report) of one setup,
     per variant and seed count: the median overhead over TD3 of all their rounds, with its
     95 % bootstrap interval, and each report's own median. A ValueError if the reports'
-    setups differ or none has paired rounds."""
+    setups or machines differ, or none has paired rounds."""
     for name, report in reports.items():
         results = report.get("results") if isinstance(report, dict) else None
         if (
@@ -126,6 +127,7 @@ def pool(reports: dict[str, dict[str, Any]]) -> dict[str, Any]:
     configs = {json.dumps({"steps": 1000, **r["config"]}, sort_keys=True) for r in reports.values()}
     if len(configs) > 1:
         raise ValueError(f"the reports measured different setups: {sorted(configs)}")
+    machine = _common.common_machine(reports)
     rounds: dict[tuple[str, int], list[float]] = {}
     per_report: dict[tuple[str, int], dict[str, float]] = {}
     for name, report in reports.items():
@@ -149,7 +151,12 @@ def pool(reports: dict[str, dict[str, Any]]) -> dict[str, Any]:
                 "overhead_vs_td3_pct_per_report": per_report[(variant, seeds)],
             }
         )
-    return {"benchmark": "throughput_pool", "config": json.loads(configs.pop()), "pooled": pooled}
+    return {
+        "benchmark": "throughput_pool",
+        "config": json.loads(configs.pop()),
+        "machine": machine,
+        "pooled": pooled,
+    }
 
 
 def main() -> None:

@@ -102,6 +102,9 @@ def test_pool_takes_every_complete_repeat_as_a_pass_and_the_median_over_them(tmp
     assert 1.5 <= low <= 2.0 <= high <= 3.0 and result["medians_ci95"]["wall_vs_sb3"] == [1, 1]
     with pytest.raises(ValueError, match="no report"):
         peers.pool({"b.json": {"rows": _pass(1.0, 1.0, 0)[:4]}})
+    on_another_box = {**first, "machine": {"processor": "Intel(R) Xeon(R) Processor"}}
+    with pytest.raises(ValueError, match="different machines"):
+        peers.pool({"a.json": first, "x.json": on_another_box})
     throughput_report = {"config": {}, "results": [{"variant": "td3", "seeds": 1}]}
     for malformed in ([], throughput_report, {"rows": [{"peer": "rejax"}]}):
         with pytest.raises(ValueError, match="x.json is not a peers report"):
@@ -141,7 +144,8 @@ def test_scaling_repeats_alternate_the_scaling_rows_and_pool_with_their_pairs(
     four = report["scaling_ratios"]["4 seeds"]
     assert four["wall_per_repeat"] == [2.0, 1.5] and four["wall"] == 1.75
     assert four["wall_ci95"] == [1.5, 2.0]
-    old = {
+    old = {  # an earlier report on this machine, from before rows were numbered
+        "machine": report["machine"],
         "rows": _pass(10.0, 100.0, 0),
         "seed_scaling": [_row("rejax", 4), _row("std3-jax td3", 4)],
     }

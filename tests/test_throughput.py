@@ -78,6 +78,15 @@ def test_pool_refuses_reports_of_other_setups_or_without_rounds(monkeypatch, cap
     for malformed in ([], {"config": {}}, {"config": {}, "results": [{"seeds": 1}]}):
         with pytest.raises(ValueError, match="is not a throughput report"):
             throughput.pool({"a": _report([1.0, 2.0]), "x.json": malformed})
+    milan = {"processor": "AMD EPYC", "cpu_id": "AuthenticAMD 25/1/1", "cpu_count": 2}
+    genoa = {**milan, "cpu_id": "AuthenticAMD 25/17/1"}
+    on_milan, on_genoa = _report([1.0, 2.0]), _report([3.0, 4.0])
+    on_milan["machine"], on_genoa["machine"] = milan, genoa
+    with pytest.raises(ValueError, match="different machines: a: AMD EPYC .AuthenticAMD 25/1/1"):
+        throughput.pool({"a": on_milan, "b": on_genoa})
+    with pytest.raises(ValueError, match="different machines"):  # b does not say
+        throughput.pool({"a": on_milan, "b": _report([3.0, 4.0])})
+    assert throughput.pool({"a": on_milan, "b": on_milan})["machine"]["cpu_id"] == milan["cpu_id"]
     sequential = {"config": {}, "results": [{"variant": "std3_c_fix", "seeds": 1}]}
     with pytest.raises(ValueError, match="no report has paired rounds"):
         throughput.pool({"a": sequential})
