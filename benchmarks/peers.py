@@ -5,10 +5,13 @@ The setup (issue "Performance and scale"): Pendulum, 400×300 networks, batch 10
 fresh process. The peers run in their own venv, `benchmarks/.venv-peers`, which this script
 creates from `benchmarks/requirements-peers.txt` if it is missing (torch first, so that pip
 picks its CPU build). Ours runs through the CLI (`single_run.measure`: td3 and
-std3_c_fix). Printed per row: the wall time of the process's training (compile included),
-the steady env-steps/s, and each run's final return, so that nobody compares a run that
-does not learn; then our ratio to each peer, and the scaling of vmapped seeds (1, 2, 4, 8)
-for us and for rejax.
+std3_c_fix). Printed per row: the wall time (`wall_s`: ours, the whole CLI process; a peer,
+its training with its compile, from its agent's creation), the whole process's wall time
+for every row (`process_wall_s`, interpreter start and imports included, timed by this
+script), the steady env-steps/s, and each run's final return, so that nobody compares a
+run that does not learn; then our ratio to each peer in each of the three (`wall`,
+`process_wall`, `steady`), and the scaling of vmapped seeds (1, 2, 4, 8) for us and for
+rejax. Reports from before 2026-12-21 have no `process_wall_s`.
 
     python -m benchmarks.peers [--seeds 1,2,4,8] [--repeats 1] [--scaling-repeats 1]
         [--out benchmarks/results_peers.json]
@@ -40,6 +43,7 @@ import re
 import statistics
 import subprocess
 import sys
+import time
 from typing import Any
 
 from std3_jax.machine import machine_info
@@ -53,6 +57,7 @@ else:  # `python benchmarks/peers.py`: this folder is sys.path[0]
 HERE = os.path.dirname(os.path.abspath(__file__))
 PEERS_VENV = os.path.join(HERE, ".venv-peers")
 PEERS_PYTHON = os.path.join(PEERS_VENV, "bin", "python")
+PEER_WORKER = os.path.join(HERE, "_peer_worker.py")
 
 
 PEERS = ("rejax", "sbx", "sb3")
@@ -88,15 +93,20 @@ def ensure_peers_venv(jax_extra: str | None = None) -> None:
 
 
 def peer(name: str, seeds: int, total_steps: int) -> dict[str, Any]:
-    """One peer run in a fresh process of the peers' venv."""
+    """One peer run in a fresh process of the peers' venv: the worker's row (`wall_s` from
+    its agent's creation to the end of training) and `process_wall_s`, the whole process
+    (interpreter start and imports included), timed from here as ours is."""
     env = _common.subprocess_env()
-    command = [PEERS_PYTHON, os.path.join(HERE, "_peer_worker.py"), name, "--seeds", str(seeds)]
+    command = [PEERS_PYTHON, PEER_WORKER, name, "--seeds", str(seeds)]
+    start = time.perf_counter()
     result = subprocess.run(
         [*command, "--total-steps", str(total_steps)], capture_output=True, text=True, env=env
     )
+    process_wall_s = time.perf_counter() - start
     if result.returncode != 0:
         raise RuntimeError(f"{name} failed:\n{result.stderr[-3000:]}")
-    return json.loads(result.stdout.strip().splitlines()[-1])
+    row = json.loads(result.stdout.strip().splitlines()[-1])
+    return {**row, "process_wall_s": round(process_wall_s, 1)}
 
 
 def ours(variant: str, seeds: int, total_steps: int) -> dict[str, Any]:
@@ -106,33 +116,41 @@ def ours(variant: str, seeds: int, total_steps: int) -> dict[str, Any]:
         "peer": our_row(variant),
         "seeds": seeds,
         "wall_s": row["process_wall_s"],
+        "process_wall_s": row["process_wall_s"],
         "compile_s": row["compile_s"],
         "steady_env_steps_per_s": row["env_steps_per_s"],
         "final_return": row["final_return"],
     }
 
 
-def paired(ours_row: dict[str, Any], peer_row: dict[str, Any]) -> tuple[float, float]:
-    """Ours over a peer measured in the same pass: (wall, steady), wall as theirs / ours and
-    steady env-steps/s as ours / theirs, so > 1 means ours is faster."""
-    wall = peer_row["wall_s"] / ours_row["wall_s"]
-    steady = ours_row["steady_env_steps_per_s"] / peer_row["steady_env_steps_per_s"]
-    return wall, steady
-
-
-def summarize(pairs: list[tuple[float, float]]) -> dict[str, Any]:
-    """(wall, steady) ratios of several passes: their medians, each pass's, and the 95 %
-    bootstrap interval of each median (None for one pass)."""
-    wall = [w for w, _ in pairs]
-    steady = [s for _, s in pairs]
-    return {
-        "steady": round(statistics.median(steady), 2),
-        "wall": round(statistics.median(wall), 2),
-        "steady_per_repeat": [round(x, 2) for x in steady],
-        "wall_per_repeat": [round(x, 2) for x in wall],
-        "steady_ci95": _common.median_interval(steady, digits=2),
-        "wall_ci95": _common.median_interval(wall, digits=2),
+def paired(ours_row: dict[str, Any], peer_row: dict[str, Any]) -> dict[str, float]:
+    """Ours over a peer measured in the same pass, > 1 meaning ours is faster: `wall`
+    (theirs / ours: our whole process against the peer's training with its compile),
+    `steady` (env-steps/s, ours / theirs) and, where both rows have it, `process_wall`
+    (theirs / ours, both whole processes)."""
+    ratios = {
+        "wall": peer_row["wall_s"] / ours_row["wall_s"],
+        "steady": ours_row["steady_env_steps_per_s"] / peer_row["steady_env_steps_per_s"],
     }
+    if "process_wall_s" in peer_row and "process_wall_s" in ours_row:
+        ratios["process_wall"] = peer_row["process_wall_s"] / ours_row["process_wall_s"]
+    return ratios
+
+
+def summarize(pairs: list[dict[str, float]]) -> dict[str, Any]:
+    """`paired` ratios of several passes: per measure, their median, each pass's, and the
+    95 % bootstrap interval of the median (None for one pass). `process_wall` is given
+    when every pass has it."""
+    measures = [m for m in ("steady", "wall", "process_wall") if all(m in p for p in pairs)]
+    summary: dict[str, Any] = {}
+    for suffix, of in (
+        ("", lambda v: round(statistics.median(v), 2)),
+        ("_per_repeat", lambda v: [round(x, 2) for x in v]),
+        ("_ci95", lambda v: _common.median_interval(v, digits=2)),
+    ):
+        for measure in measures:
+            summary[measure + suffix] = of([p[measure] for p in pairs])
+    return summary
 
 
 def ratios(rows: list[dict[str, Any]], repeats: int) -> dict[str, dict[str, Any]]:
@@ -147,8 +165,8 @@ def ratios(rows: list[dict[str, Any]], repeats: int) -> dict[str, dict[str, Any]
     }
 
 
-def scaling_pairs(scaling_rows: list[dict[str, Any]]) -> dict[int, list[tuple[float, float]]]:
-    """Seeds -> (wall, steady) ratios of our td3 over rejax, one per repeat that has both
+def scaling_pairs(scaling_rows: list[dict[str, Any]]) -> dict[int, list[dict[str, float]]]:
+    """Seeds -> `paired` ratios of our td3 over rejax, one per repeat that has both
     rows at that many seeds, in repeat order (a row without "repeat" is repeat 0)."""
     by = {(r["peer"], r["seeds"], r.get("repeat", 0)): r for r in scaling_rows}
     pairs: dict[int, list[tuple[float, float]]] = {}
@@ -192,16 +210,17 @@ def pool(reports: dict[str, dict[str, Any]]) -> dict[str, Any]:
         td3 = mine[OURS_TD3]
         entry: dict[str, Any] = {"report": name, "repeat": k, "td3_wall_s": td3["wall_s"]}
         for peer_name in PEERS:
-            wall, steady = paired(td3, mine[peer_name])
-            entry[f"wall_vs_{peer_name}"] = round(wall, 2)
-            entry[f"steady_vs_{peer_name}"] = round(steady, 2)
+            for measure, ratio in paired(td3, mine[peer_name]).items():
+                entry[f"{measure}_vs_{peer_name}"] = round(ratio, 2)
         c_fix = mine[our_row("std3_c_fix")]["steady_env_steps_per_s"]
         entry["c_fix_steady_over_td3"] = round(c_fix / td3["steady_env_steps_per_s"], 3)
         per_pass.append(entry)
-    keys = [k for k in per_pass[0] if k not in ("report", "repeat")]
-    medians = {k: round(statistics.median(p[k] for p in per_pass), 3) for k in keys}
-    intervals = {k: _common.median_interval([p[k] for p in per_pass], digits=3) for k in keys}
-    scaling: dict[int, list[tuple[float, float]]] = {}
+    # A measure that only newer reports have (process_wall) pools over the passes with it.
+    keys = list(dict.fromkeys(k for p in per_pass for k in p if k not in ("report", "repeat")))
+    values = {k: [p[k] for p in per_pass if k in p] for k in keys}
+    medians = {k: round(statistics.median(v), 3) for k, v in values.items()}
+    intervals = {k: _common.median_interval(v, digits=3) for k, v in values.items()}
+    scaling: dict[int, list[dict[str, float]]] = {}
     for report in reports.values():
         for seeds, pairs in scaling_pairs(report.get("seed_scaling", [])).items():
             scaling.setdefault(seeds, []).extend(pairs)

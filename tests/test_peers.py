@@ -189,3 +189,31 @@ def test_a_bad_jax_extra_is_refused_before_anything_installs(monkeypatch, capsys
         peers.main()
     assert stop.value.code == 2
     assert "--peers-jax-extra must be pip extras" in capsys.readouterr().err
+
+
+def test_a_peer_is_timed_as_a_whole_process_as_ours_is(monkeypatch, tmp_path):
+    """peer() keeps the worker's own wall time (agent creation to the end of training) and
+    adds the process's, imports included, timed from the parent; the ratios then give both,
+    and --pool takes process_wall over the passes that have it."""
+    worker = tmp_path / "worker.py"  # a peer that imports for 0.4 s, then trains for 0.1 s
+    row = {"peer": "rejax", "seeds": 1, "wall_s": 0.1, "steady_env_steps_per_s": 100.0}
+    worker.write_text(f"import time, json\ntime.sleep(0.4)\nprint(json.dumps({row!r}))\n")
+    monkeypatch.setattr(peers, "PEERS_PYTHON", sys.executable)
+    monkeypatch.setattr(peers, "PEER_WORKER", str(worker))
+    measured = peers.peer("rejax", 1, 100)
+    assert measured["wall_s"] == 0.1 and 0.4 <= measured["process_wall_s"] < 5.0
+    ours = {**_row("std3-jax td3", 1), "process_wall_s": 10.0}
+    theirs = {**_row("rejax", 1), "wall_s": 12.0, "process_wall_s": 15.0}
+    assert peers.paired(ours, theirs) == {"wall": 1.2, "steady": 1.0, "process_wall": 1.5}
+    assert "process_wall" not in peers.paired(_row("std3-jax td3", 1), theirs)
+    old = {"rows": _pass(20.0, 100.0, 0)}
+    new = {"rows": [{**r, "process_wall_s": 2 * r["wall_s"]} for r in _pass(30.0, 100.0, 0)]}
+    pooled = peers.pool({"old.json": old, "new.json": new})
+    assert [p["wall_vs_rejax"] for p in pooled["passes"]] == [2.0, 3.0]
+    assert pooled["medians"]["wall_vs_rejax"] == 2.5
+    assert pooled["medians"]["process_wall_vs_rejax"] == 3.0  # the new pass alone
+    summary = peers.summarize([peers.paired(ours, theirs)] * 2)
+    assert summary["process_wall_per_repeat"] == [1.5, 1.5]
+    assert "process_wall" not in peers.summarize(
+        [peers.paired(ours, theirs), {"wall": 1.0, "steady": 1.0}]
+    )
