@@ -169,7 +169,7 @@ def scaling_pairs(scaling_rows: list[dict[str, Any]]) -> dict[int, list[dict[str
     """Seeds -> `paired` ratios of our td3 over rejax, one per repeat that has both
     rows at that many seeds, in repeat order (a row without "repeat" is repeat 0)."""
     by = {(r["peer"], r["seeds"], r.get("repeat", 0)): r for r in scaling_rows}
-    pairs: dict[int, list[tuple[float, float]]] = {}
+    pairs: dict[int, list[dict[str, float]]] = {}
     for seeds, k in sorted({(seeds, k) for _, seeds, k in by}):
         if ("rejax", seeds, k) in by and (OURS_TD3, seeds, k) in by:
             pair = paired(by[(OURS_TD3, seeds, k)], by[("rejax", seeds, k)])
@@ -185,7 +185,7 @@ def scaling_ratios(scaling_rows: list[dict[str, Any]]) -> dict[str, dict[str, An
 
 def pool(reports: dict[str, dict[str, Any]]) -> dict[str, Any]:
     """Every complete repeat of the 1-seed rows in `reports` (name -> report) as one pass:
-    per pass, our td3's wall-time and steady ratios to each peer (> 1: ours is faster) and
+    per pass, our td3's `paired` ratios to each peer (> 1: ours is faster) and
     STD3_C,fix's steady rate over TD3's; then the median of each over the passes, with its
     95 % bootstrap interval. The scaling rows pool the same way: every repeat with both
     rejax's and our td3's row at a seed count is one pass of that count. A ValueError if a
