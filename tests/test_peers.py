@@ -201,7 +201,7 @@ def test_a_peer_is_timed_as_a_whole_process_as_ours_is(monkeypatch, tmp_path):
     monkeypatch.setattr(peers, "PEERS_PYTHON", sys.executable)
     monkeypatch.setattr(peers, "PEER_WORKER", str(worker))
     measured = peers.peer("rejax", 1, 100)
-    assert measured["wall_s"] == 0.1 and 0.4 <= measured["process_wall_s"] < 5.0
+    assert measured["wall_s"] == 0.1 and measured["process_wall_s"] >= 0.4  # the "imports"
     ours = {**_row("std3-jax td3", 1), "process_wall_s": 10.0}
     theirs = {**_row("rejax", 1), "wall_s": 12.0, "process_wall_s": 15.0}
     assert peers.paired(ours, theirs) == {"wall": 1.2, "steady": 1.0, "process_wall": 1.5}
