@@ -193,6 +193,18 @@ def read_reports(parser: argparse.ArgumentParser, paths: Sequence[str]) -> dict[
     return reports
 
 
+def report_rows(name: str, report: Any, part: str, fields: set[str], kind: str) -> list[Any]:
+    """`report[part]`, a list of rows (dicts) that each have `fields`; a ValueError naming
+    `name` if `report` is not such a `kind` report (`--pool` reads files by hand)."""
+    rows = report.get(part) if isinstance(report, dict) else None
+    if not isinstance(rows, list) or not all(
+        isinstance(row, dict) and fields <= row.keys() for row in rows
+    ):
+        needs = " and ".join(sorted(fields))
+        raise ValueError(f"{name} is not a {kind} report: it needs {part} with {needs}")
+    return rows
+
+
 MACHINE_FIELDS = ("processor", "cpu_id", "simd", "cpu_count")
 
 

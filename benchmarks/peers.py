@@ -142,15 +142,12 @@ def summarize(pairs: list[dict[str, float]]) -> dict[str, Any]:
     95 % bootstrap interval of the median (None for one pass). `process_wall` is given
     when every pass has it."""
     measures = [m for m in ("steady", "wall", "process_wall") if all(m in p for p in pairs)]
-    summary: dict[str, Any] = {}
-    for suffix, of in (
-        ("", lambda v: round(statistics.median(v), 2)),
-        ("_per_repeat", lambda v: [round(x, 2) for x in v]),
-        ("_ci95", lambda v: _common.median_interval(v, digits=2)),
-    ):
-        for measure in measures:
-            summary[measure + suffix] = of([p[measure] for p in pairs])
-    return summary
+    values = {m: [p[m] for p in pairs] for m in measures}
+    return {
+        **{m: round(statistics.median(v), 2) for m, v in values.items()},
+        **{f"{m}_per_repeat": [round(x, 2) for x in v] for m, v in values.items()},
+        **{f"{m}_ci95": _common.median_interval(v, digits=2) for m, v in values.items()},
+    }
 
 
 def ratios(rows: list[dict[str, Any]], repeats: int) -> dict[str, dict[str, Any]]:
@@ -192,11 +189,7 @@ def pool(reports: dict[str, dict[str, Any]]) -> dict[str, Any]:
     report is malformed, the reports' machines differ, or no repeat is complete."""
     passes = []
     for name, report in reports.items():
-        rows = report.get("rows") if isinstance(report, dict) else None
-        if not isinstance(rows, list) or not all(
-            isinstance(r, dict) and {"peer", "seeds"} <= r.keys() for r in rows
-        ):
-            raise ValueError(f"{name} is not a peers report: it needs rows with peer and seeds")
+        rows = _common.report_rows(name, report, "rows", {"peer", "seeds"}, "peers")
         rows = [r for r in rows if r["seeds"] == 1]
         for k in sorted({r.get("repeat", 0) for r in rows}):
             mine = {r["peer"]: r for r in rows if r.get("repeat", 0) == k}

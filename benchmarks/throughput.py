@@ -116,13 +116,9 @@ def pool(reports: dict[str, dict[str, Any]]) -> dict[str, Any]:
     95 % bootstrap interval, and each report's own median. A ValueError if the reports'
     setups or machines differ, or none has paired rounds."""
     for name, report in reports.items():
-        results = report.get("results") if isinstance(report, dict) else None
-        if (
-            not isinstance(results, list)
-            or "config" not in report
-            or not all(isinstance(r, dict) and {"variant", "seeds"} <= r.keys() for r in results)
-        ):
-            raise ValueError(f"{name} is not a throughput report: it needs a config and results")
+        _common.report_rows(name, report, "results", {"variant", "seeds"}, "throughput")
+        if "config" not in report:
+            raise ValueError(f"{name} is not a throughput report: it needs a config")
     # Reports from before "steps" was recorded timed chunks of the default 1 000 steps.
     configs = {json.dumps({"steps": 1000, **r["config"]}, sort_keys=True) for r in reports.values()}
     if len(configs) > 1:
