@@ -43,6 +43,7 @@ import re
 import statistics
 import subprocess
 import sys
+import tempfile
 import time
 from typing import Any
 
@@ -95,14 +96,16 @@ def ensure_peers_venv(jax_extra: str | None = None) -> None:
 def peer(name: str, seeds: int, total_steps: int) -> dict[str, Any]:
     """One peer run in a fresh process of the peers' venv: the worker's row (`wall_s` from
     its agent's creation to the end of training) and `process_wall_s`, the whole process
-    (interpreter start and imports included), timed from here as ours is."""
-    env = _common.subprocess_env()
+    (interpreter start and imports included), timed from here as ours is. The worker's
+    temporary files (SB3's logger makes a folder per run) go to a folder removed after it."""
     command = [PEERS_PYTHON, PEER_WORKER, name, "--seeds", str(seeds)]
-    start = time.perf_counter()
-    result = subprocess.run(
-        [*command, "--total-steps", str(total_steps)], capture_output=True, text=True, env=env
-    )
-    process_wall_s = time.perf_counter() - start
+    with tempfile.TemporaryDirectory(prefix="std3_jax_peer_") as tmp:
+        env = _common.subprocess_env(TMPDIR=tmp)
+        start = time.perf_counter()
+        result = subprocess.run(
+            [*command, "--total-steps", str(total_steps)], capture_output=True, text=True, env=env
+        )
+        process_wall_s = time.perf_counter() - start
     if result.returncode != 0:
         raise RuntimeError(f"{name} failed:\n{result.stderr[-3000:]}")
     row = json.loads(result.stdout.strip().splitlines()[-1])

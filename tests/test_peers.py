@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 
@@ -197,10 +198,15 @@ def test_a_peer_is_timed_as_a_whole_process_as_ours_is(monkeypatch, tmp_path):
     and --pool takes process_wall over the passes that have it."""
     worker = tmp_path / "worker.py"  # a peer that imports for 0.4 s, then trains for 0.1 s
     row = {"peer": "rejax", "seeds": 1, "wall_s": 0.1, "steady_env_steps_per_s": 100.0}
-    worker.write_text(f"import time, json\ntime.sleep(0.4)\nprint(json.dumps({row!r}))\n")
+    worker.write_text(
+        "import json, os, tempfile, time\ntime.sleep(0.4)\n"
+        "os.makedirs(os.path.join(tempfile.gettempdir(), 'SB3-log'))\n"  # as SB3's logger does
+        f"print(json.dumps({{**{row!r}, 'tmp': tempfile.gettempdir()}}))\n"
+    )
     monkeypatch.setattr(peers, "PEERS_PYTHON", sys.executable)
     monkeypatch.setattr(peers, "PEER_WORKER", str(worker))
     measured = peers.peer("rejax", 1, 100)
+    assert not os.path.exists(measured.pop("tmp"))  # the worker's temporary files are gone
     assert measured["wall_s"] == 0.1 and measured["process_wall_s"] >= 0.4  # the "imports"
     ours = {**_row("std3-jax td3", 1), "process_wall_s": 10.0}
     theirs = {**_row("rejax", 1), "wall_s": 12.0, "process_wall_s": 15.0}
