@@ -72,6 +72,7 @@ def our_row(variant: str) -> str:
 
 OURS_TD3 = our_row("td3")  # the row every ratio is of
 ONE_SEED_ROWS = (*PEERS, *map(our_row, OUR_VARIANTS))
+ROW_FIELDS = {"peer", "seeds", "wall_s", "steady_env_steps_per_s"}  # what `paired` reads
 
 
 def ensure_peers_venv(jax_extra: str | None = None) -> None:
@@ -142,10 +143,10 @@ def paired(ours_row: dict[str, Any], peer_row: dict[str, Any]) -> dict[str, floa
 
 def summarize(pairs: list[dict[str, float]]) -> dict[str, Any]:
     """`paired` ratios of several passes: per measure, their median, each pass's, and the
-    95 % bootstrap interval of the median (None for one pass). `process_wall` is given
-    when every pass has it."""
-    measures = [m for m in ("steady", "wall", "process_wall") if all(m in p for p in pairs)]
-    values = {m: [p[m] for p in pairs] for m in measures}
+    95 % bootstrap interval of the median (None for one pass). A measure that only newer
+    reports have (`process_wall`) is taken over the passes that have it, as `pool` does."""
+    measures = [m for m in ("steady", "wall", "process_wall") if any(m in p for p in pairs)]
+    values = {m: [p[m] for p in pairs if m in p] for m in measures}
     return {
         **{m: round(statistics.median(v), 2) for m, v in values.items()},
         **{f"{m}_per_repeat": [round(x, 2) for x in v] for m, v in values.items()},
@@ -191,8 +192,13 @@ def pool(reports: dict[str, dict[str, Any]]) -> dict[str, Any]:
     rejax's and our td3's row at a seed count is one pass of that count. A ValueError if a
     report is malformed, the reports' machines differ, or no repeat is complete."""
     passes = []
+    scaling: dict[int, list[dict[str, float]]] = {}
     for name, report in reports.items():
-        rows = _common.report_rows(name, report, "rows", {"peer", "seeds"}, "peers")
+        rows = _common.report_rows(name, report, "rows", ROW_FIELDS, "peers")
+        if "seed_scaling" in report:
+            scaling_rows = _common.report_rows(name, report, "seed_scaling", ROW_FIELDS, "peers")
+            for seeds, pairs in scaling_pairs(scaling_rows).items():
+                scaling.setdefault(seeds, []).extend(pairs)
         rows = [r for r in rows if r["seeds"] == 1]
         for k in sorted({r.get("repeat", 0) for r in rows}):
             mine = {r["peer"]: r for r in rows if r.get("repeat", 0) == k}
@@ -216,10 +222,6 @@ def pool(reports: dict[str, dict[str, Any]]) -> dict[str, Any]:
     values = {k: [p[k] for p in per_pass if k in p] for k in keys}
     medians = {k: round(statistics.median(v), 3) for k, v in values.items()}
     intervals = {k: _common.median_interval(v, digits=3) for k, v in values.items()}
-    scaling: dict[int, list[dict[str, float]]] = {}
-    for report in reports.values():
-        for seeds, pairs in scaling_pairs(report.get("seed_scaling", [])).items():
-            scaling.setdefault(seeds, []).extend(pairs)
     return {
         "benchmark": "peers_pool",
         "machine": machine,

@@ -107,7 +107,9 @@ def test_pool_takes_every_complete_repeat_as_a_pass_and_the_median_over_them(tmp
     with pytest.raises(ValueError, match="different machines"):
         peers.pool({"a.json": first, "x.json": on_another_box})
     throughput_report = {"config": {}, "results": [{"variant": "td3", "seeds": 1}]}
-    for malformed in ([], throughput_report, {"rows": [{"peer": "rejax"}]}):
+    no_wall = {"rows": [{k: v for k, v in _row("rejax", 1).items() if k != "wall_s"}]}
+    bad_scaling = {**first, "seed_scaling": [{"peer": "rejax", "seeds": 4}]}
+    for malformed in ([], throughput_report, {"rows": [{"peer": "rejax"}]}, no_wall, bad_scaling):
         with pytest.raises(ValueError, match="x.json is not a peers report"):
             peers.pool({"a.json": first, "x.json": malformed})
 
@@ -220,6 +222,7 @@ def test_a_peer_is_timed_as_a_whole_process_as_ours_is(monkeypatch, tmp_path):
     assert pooled["medians"]["process_wall_vs_rejax"] == 3.0  # the new pass alone
     summary = peers.summarize([peers.paired(ours, theirs)] * 2)
     assert summary["process_wall_per_repeat"] == [1.5, 1.5]
-    assert "process_wall" not in peers.summarize(
-        [peers.paired(ours, theirs), {"wall": 1.0, "steady": 1.0}]
-    )
+    older = {"wall": 1.0, "steady": 1.0}  # a pass from before process_wall_s existed
+    mixed = peers.summarize([peers.paired(ours, theirs), older])
+    assert mixed["wall_per_repeat"] == [1.2, 1.0] and mixed["process_wall_per_repeat"] == [1.5]
+    assert "process_wall" not in peers.summarize([older, older])
