@@ -1,0 +1,212 @@
+"""Where the CLI's compile goes, and what XLA:CPU's compile options trade for it.
+
+Part 1, the programs. In this process (one XLA device, no persistent cache) it traces,
+lowers and compiles each program a CLI run compiles for the peers' setup (pendulum,
+400×300, batch 100, buffer 2e5, 1 000 random warm-up steps, no normalisation, one run):
+`init` (networks, optimisers, buffer and the warm-up scan) and `round` (`train_round`:
+`eval_every` env steps with their updates, the evaluation, the λ update). It also compiles
+the round's parts (`train_chunk`, `training_step`, `evaluate`), to see where the round's
+compile goes. Per program: the tracing and lowering time, the compile's wall time and CPU
+time (XLA compiles on several threads, so CPU time is the less noisy measure of its
+work), and the fusions in the compiled program (each is a kernel that XLA:CPU compiles
+with LLVM).
+
+Part 2, the options (`--options`, each a set of XLA debug options given to
+`.compile(compiler_options=…)`). For each set it compiles the vmapped `train_chunk` of
+`--steps` env steps with the set and without it. It checks whether one chunk from the
+same state ends in the same parameters, bit for bit, or else gives the largest
+difference. It then times `--rounds` chunks of each in turn (ABAB…, then BABA…), so that
+a drift of a shared machine hits both alike, and gives the median of the per-round time
+ratios, with its 95 % bootstrap interval. A faster compile is no gain if training runs
+slower for longer than the compile saved.
+
+    python -m benchmarks.compile_time [--variant td3] [--options legacy_emitters,…]
+        [--steps 250] [--rounds 40] [--out FILE]
+"""
+
+from __future__ import annotations
+
+import argparse
+import resource
+import statistics
+import time
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import jax
+import numpy as np
+
+from std3_jax import trainer
+from std3_jax.config import TrainConfig
+from std3_jax.machine import machine_info
+from std3_jax.variants import VARIANTS, make_hyperparams, stack
+
+if __package__:
+    from benchmarks import _common
+else:  # `python benchmarks/compile_time.py`: this folder is sys.path[0]
+    import _common
+
+# XLA:CPU debug options worth trying for compile time or for the dots' speed.
+OPTION_SETS: dict[str, dict[str, Any]] = {
+    # XLA:CPU's elemental IR emitters instead of its newer MLIR fusion emitters
+    "legacy_emitters": {"xla_cpu_use_fusion_emitters": False},
+    # LLVM's -O1 instead of -O2 for the kernels
+    "llvm_o1": {"xla_backend_optimization_level": 1},
+    # the dots through oneDNN instead of XLA:CPU's default library
+    "onednn_dots": {
+        "xla_cpu_use_onednn": True,
+        "xla_cpu_experimental_onednn_fusion_type": "LIBRARY_FUSION_TYPE_DOT",
+    },
+}
+PROGRAMS = ("init", "round", "train_chunk", "training_step", "evaluate")
+
+
+def _cpu_s() -> float:
+    usage = resource.getrusage(resource.RUSAGE_SELF)
+    return usage.ru_utime + usage.ru_stime
+
+
+def _programs(
+    setup: trainer.TrainSetup, keys: jax.Array, hparams: Any
+) -> dict[str, tuple[Callable[..., Any], tuple[Any, ...]]]:
+    """Name -> (per-run function, its abstract vmapped arguments)."""
+    state = jax.eval_shape(jax.vmap(lambda k, h: trainer.init(setup, k, h)), keys, hparams)
+    eval_keys = jax.eval_shape(lambda k: k, keys)
+    return {
+        "init": (lambda k, h: trainer.init(setup, k, h), (keys, hparams)),
+        "round": (lambda s: trainer.train_round(setup, s), (state,)),
+        "train_chunk": (lambda s: trainer.train_chunk(setup, s), (state,)),
+        "training_step": (lambda s: trainer.training_step(setup, s), (state,)),
+        "evaluate": (lambda s, k: trainer.evaluate(setup, s, k), (state, eval_keys)),
+    }
+
+
+def measure_programs(
+    config: TrainConfig, variant: str, names: Sequence[str] = PROGRAMS
+) -> list[dict[str, Any]]:
+    """Part 1: trace + lower, compile (wall and CPU s) and fusions of each program."""
+    setup = trainer.make_setup(config)
+    hparams = stack([make_hyperparams(config, variant)])
+    keys = jax.random.split(jax.random.PRNGKey(0), 1)
+    programs = _programs(setup, keys, hparams)
+    rows = []
+    for name in names:
+        fn, args = programs[name]
+        start = time.perf_counter()
+        lowered = jax.jit(jax.vmap(fn)).lower(*args)
+        lower_s = time.perf_counter() - start
+        start, cpu = time.perf_counter(), _cpu_s()
+        compiled = lowered.compile()
+        compile_s, compile_cpu_s = time.perf_counter() - start, _cpu_s() - cpu
+        rows.append(
+            {
+                "program": name,
+                "trace_lower_s": round(lower_s, 3),
+                "compile_s": round(compile_s, 3),
+                "compile_cpu_s": round(compile_cpu_s, 3),
+                "fusions": compiled.as_text().count(" fusion("),
+            }
+        )
+    return rows
+
+
+def _largest_difference(a: Any, b: Any) -> float:
+    return max(
+        (float(np.max(np.abs(np.asarray(x) - np.asarray(y)))) for x, y in zip(a, b)),
+        default=0.0,
+    )
+
+
+def measure_options(
+    config: TrainConfig, variant: str, option_sets: dict[str, dict[str, Any]], rounds: int
+) -> list[dict[str, Any]]:
+    """Part 2: per option set, its compile of the vmapped `train_chunk` against the default
+    one, one chunk's parameters against the default's, and `rounds` paired chunk times."""
+    chunk_trainer = trainer.make_train(config)
+    hparams = stack([make_hyperparams(config, variant)])
+    keys = jax.random.split(jax.random.PRNGKey(0), 1)
+    init = jax.jit(jax.vmap(chunk_trainer.init))
+    chunk = jax.jit(jax.vmap(chunk_trainer.train_chunk), donate_argnums=0)
+
+    def compiled_with(options: dict[str, Any]) -> tuple[Any, float, float]:
+        state = init(keys, hparams)
+        start, cpu = time.perf_counter(), _cpu_s()
+        program = chunk.lower(state).compile(compiler_options=options or None)
+        return program, time.perf_counter() - start, _cpu_s() - cpu
+
+    rows = []
+    for name, options in option_sets.items():
+        programs, compile_s, compile_cpu_s = {}, {}, {}
+        for side, opts in (("default", {}), (name, options)):
+            programs[side], compile_s[side], compile_cpu_s[side] = compiled_with(opts)
+        params = {
+            side: jax.tree.leaves(jax.device_get(program(init(keys, hparams))[0].actor_params))
+            for side, program in programs.items()
+        }
+        difference = _largest_difference(params["default"], params[name])
+        states = {side: init(keys, hparams) for side in programs}
+        times: dict[str, list[float]] = {side: [] for side in programs}
+        for k in range(rounds):
+            for side in list(programs) if k % 2 == 0 else list(programs)[::-1]:
+                start = time.perf_counter()
+                states[side] = jax.block_until_ready(programs[side](states[side])[0])
+                times[side].append(time.perf_counter() - start)
+        ratios = [t / d for t, d in zip(times[name], times["default"])]
+        steps = config.eval_every
+        rows.append(
+            {
+                "options": name,
+                "compiler_options": options,
+                "compile_s": {side: round(s, 3) for side, s in compile_s.items()},
+                "compile_cpu_s": {side: round(s, 3) for side, s in compile_cpu_s.items()},
+                "same_parameters_after_a_chunk": difference == 0.0,
+                "largest_parameter_difference": difference,
+                "env_steps_per_s": {
+                    side: round(steps / statistics.fmean(t), 1) for side, t in times.items()
+                },
+                "chunk_time_over_default": round(statistics.median(ratios), 4),
+                "chunk_time_over_default_ci95": _common.median_interval(ratios, digits=4),
+                "chunk_time_over_default_per_round": [round(r, 4) for r in ratios],
+            }
+        )
+    return rows
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--variant", default="td3", choices=list(VARIANTS))
+    parser.add_argument("--options", default=",".join(OPTION_SETS), help="option sets to try")
+    parser.add_argument("--steps", type=int, default=250, help="env steps per timed chunk")
+    parser.add_argument("--rounds", type=int, default=40, help="paired chunks per option set")
+    parser.add_argument("--out", default=None, help="also write the JSON here")
+    args = parser.parse_args()
+    names = _common.choose_names(parser, args.options, list(OPTION_SETS), "--options")
+    if args.steps < 2 or args.steps % 2:
+        parser.error(f"--steps must be an even number >= 2 (policy_delay 2), got {args.steps}")
+    if args.rounds < 1:
+        parser.error(f"--rounds must be >= 1, got {args.rounds}")
+    _common.setup_process(host_devices=1, compilation_cache=False)
+    smoothing = args.variant != "td3"  # as the CLI: only td3 compiles plain TD3
+    # The CLI's round for the peers' 21 000 steps; the options' chunks are `--steps` long.
+    cli_round = _common.peers_setup(total_steps=21_000, eval_every=5_000, use_smoothing=smoothing)
+    chunk = _common.peers_setup(
+        total_steps=1_000 + args.steps * (args.rounds + 2),
+        eval_every=args.steps,
+        use_smoothing=smoothing,
+    )
+    report = {
+        "benchmark": "compile_time",
+        "machine": machine_info(),
+        "variant": args.variant,
+        "programs": measure_programs(cli_round, args.variant),
+        "steps": args.steps,
+        "rounds": args.rounds,
+        "options": measure_options(
+            chunk, args.variant, {n: OPTION_SETS[n] for n in names}, args.rounds
+        ),
+    }
+    _common.emit_json(report, args.out)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,49 @@
+"""benchmarks/compile_time.py: the programs' compile figures and the paired option sets."""
+
+import sys
+
+import pytest
+
+from benchmarks import compile_time
+from std3_jax.config import TrainConfig
+
+TINY = TrainConfig(
+    total_steps=400, warmup_steps=100, eval_every=100, batch_size=8, buffer_size=400,
+    actor_hidden=(8,), critic_hidden=(8,), eval_episodes=2, episode_length=20,
+    normalize_obs=False, normalize_reward=False, use_smoothing=False,
+)  # fmt: skip
+
+
+def test_each_program_is_compiled_and_counted():
+    rows = compile_time.measure_programs(TINY, "td3", ["init", "training_step"])
+    assert [r["program"] for r in rows] == ["init", "training_step"]
+    for row in rows:
+        assert row["compile_s"] > 0 and row["compile_cpu_s"] > 0 and row["trace_lower_s"] > 0
+        assert row["fusions"] > 0
+
+
+def test_an_option_set_is_paired_with_the_default_round_by_round():
+    no_options = {"no_options": {}}  # the default program against itself
+    (row,) = compile_time.measure_options(TINY, "td3", no_options, rounds=3)
+    assert row["same_parameters_after_a_chunk"] and row["largest_parameter_difference"] == 0
+    per_round = row["chunk_time_over_default_per_round"]
+    assert len(per_round) == 3 and row["chunk_time_over_default"] == sorted(per_round)[1]
+    low, high = row["chunk_time_over_default_ci95"]
+    assert min(per_round) <= low <= high <= max(per_round)
+    assert set(row["compile_s"]) == set(row["env_steps_per_s"]) == {"default", "no_options"}
+
+
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["--options", "fast"], "--options 'fast': the valid ones are legacy_emitters"),
+        (["--steps", "3"], "--steps must be an even number >= 2"),
+        (["--rounds", "0"], "--rounds must be >= 1"),
+    ],
+)
+def test_bad_arguments_are_refused_before_anything_compiles(monkeypatch, capsys, argv, message):
+    monkeypatch.setattr(sys, "argv", ["compile_time", *argv])
+    with pytest.raises(SystemExit) as stop:
+        compile_time.main()
+    assert stop.value.code == 2
+    assert message in capsys.readouterr().err
