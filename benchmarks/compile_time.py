@@ -121,7 +121,8 @@ def measure_options(
     config: TrainConfig, variant: str, option_sets: dict[str, dict[str, Any]], rounds: int
 ) -> list[dict[str, Any]]:
     """Part 2: per option set, its compile of the vmapped `train_chunk` against the default
-    one, one chunk's parameters against the default's, and `rounds` paired chunk times."""
+    one (compiled once, first), one chunk's parameters against the default's, and `rounds`
+    paired chunk times."""
     chunk_trainer = trainer.make_train(config)
     hparams = stack([make_hyperparams(config, variant)])
     keys = jax.random.split(jax.random.PRNGKey(0), 1)
@@ -134,11 +135,13 @@ def measure_options(
         program = chunk.lower(state).compile(compiler_options=options or None)
         return program, time.perf_counter() - start, _cpu_s() - cpu
 
+    # Compiled once: JAX would hand a second compile of the same program its cached one.
+    default, default_s, default_cpu_s = compiled_with({})
     rows = []
     for name, options in option_sets.items():
-        programs, compile_s, compile_cpu_s = {}, {}, {}
-        for side, opts in (("default", {}), (name, options)):
-            programs[side], compile_s[side], compile_cpu_s[side] = compiled_with(opts)
+        programs = {"default": default}
+        compile_s, compile_cpu_s = {"default": default_s}, {"default": default_cpu_s}
+        programs[name], compile_s[name], compile_cpu_s[name] = compiled_with(options)
         params = {
             side: jax.tree.leaves(jax.device_get(program(init(keys, hparams))[0].actor_params))
             for side, program in programs.items()

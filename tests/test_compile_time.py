@@ -23,8 +23,9 @@ def test_each_program_is_compiled_and_counted():
 
 
 def test_an_option_set_is_paired_with_the_default_round_by_round():
-    no_options = {"no_options": {}}  # the default program against itself
-    (row,) = compile_time.measure_options(TINY, "td3", no_options, rounds=3)
+    no_options = {"no_options": {}, "again": {}}  # the default program against itself
+    row, again = compile_time.measure_options(TINY, "td3", no_options, rounds=3)
+    assert again["compile_s"]["default"] == row["compile_s"]["default"] > 0  # compiled once
     assert row["same_parameters_after_a_chunk"] and row["largest_parameter_difference"] == 0
     per_round = row["chunk_time_over_default_per_round"]
     assert len(per_round) == 3 and row["chunk_time_over_default"] == sorted(per_round)[1]
