@@ -14,7 +14,7 @@ with LLVM).
 Part 2, the options (`--options`, each a set of XLA debug options given to
 `.compile(compiler_options=…)`). For each set it compiles the vmapped `train_chunk` of
 `--steps` env steps with the set and without it. It checks whether one chunk from the
-same state ends in the same parameters, bit for bit, or else gives the largest
+same state ends in the same actor parameters, bit for bit, or else gives the largest
 difference. It then times `--rounds` chunks of each in turn (ABAB…, then BABA…), so that
 a drift of a shared machine hits both alike, and gives the median of the per-round time
 ratios, with its 95 % bootstrap interval. A faster compile is no gain if training runs
@@ -69,7 +69,7 @@ def _cpu_s() -> float:
 def _programs(
     setup: trainer.TrainSetup, keys: jax.Array, hparams: Any
 ) -> dict[str, tuple[Callable[..., Any], tuple[Any, ...]]]:
-    """Name -> (per-run function, its abstract vmapped arguments)."""
+    """Name -> (per-run function, its vmapped arguments: the state as shapes alone)."""
     state = jax.eval_shape(jax.vmap(lambda k, h: trainer.init(setup, k, h)), keys, hparams)
     eval_keys = jax.eval_shape(lambda k: k, keys)
     return {
