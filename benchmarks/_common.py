@@ -21,7 +21,13 @@ import numpy as np
 from std3_jax import presets, runtime
 from std3_jax.config import TrainConfig, parse_overrides
 from std3_jax.rundir import write_atomic
-from std3_jax.variants import parse_variants, with_default_switches
+from std3_jax.variants import (
+    HyperParams,
+    make_hyperparams,
+    parse_variants,
+    stack,
+    with_default_switches,
+)
 
 if __package__:
     from benchmarks import _lists
@@ -75,6 +81,13 @@ def peers_setup(**changes: Any) -> TrainConfig:
         use_smoothing=False,
     )
     return TrainConfig(**{**base, **changes})
+
+
+def run_inputs(config: TrainConfig, variant: str, seeds: int) -> tuple[jax.Array, HyperParams]:
+    """`init`'s vmapped inputs for `seeds` runs of `variant`: PRNG keys split from
+    PRNGKey(0) and the variant's hyperparameters, stacked."""
+    keys = jax.random.split(jax.random.PRNGKey(0), seeds)
+    return keys, stack([make_hyperparams(config, variant)] * seeds)
 
 
 def build_config(

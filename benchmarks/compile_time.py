@@ -39,7 +39,7 @@ import numpy as np
 from std3_jax import trainer
 from std3_jax.config import TrainConfig
 from std3_jax.machine import machine_info
-from std3_jax.variants import VARIANTS, make_hyperparams, stack
+from std3_jax.variants import VARIANTS
 
 if __package__:
     from benchmarks import _common
@@ -86,8 +86,7 @@ def measure_programs(
 ) -> list[dict[str, Any]]:
     """Part 1: trace + lower, compile (wall and CPU s) and fusions of each program."""
     setup = trainer.make_setup(config)
-    hparams = stack([make_hyperparams(config, variant)])
-    keys = jax.random.split(jax.random.PRNGKey(0), 1)
+    keys, hparams = _common.run_inputs(config, variant, 1)
     programs = _programs(setup, keys, hparams)
     rows = []
     for name in names:
@@ -124,8 +123,7 @@ def measure_options(
     one (compiled once, first), one chunk's parameters against the default's, and `rounds`
     paired chunk times."""
     chunk_trainer = trainer.make_train(config)
-    hparams = stack([make_hyperparams(config, variant)])
-    keys = jax.random.split(jax.random.PRNGKey(0), 1)
+    keys, hparams = _common.run_inputs(config, variant, 1)
     init = jax.jit(jax.vmap(chunk_trainer.init))
     chunk = jax.jit(jax.vmap(chunk_trainer.train_chunk), donate_argnums=0)
 
@@ -155,7 +153,6 @@ def measure_options(
                 states[side] = jax.block_until_ready(programs[side](states[side])[0])
                 times[side].append(time.perf_counter() - start)
         ratios = [t / d for t, d in zip(times[name], times["default"])]
-        steps = config.eval_every
         rows.append(
             {
                 "options": name,
@@ -165,7 +162,8 @@ def measure_options(
                 "same_parameters_after_a_chunk": difference == 0.0,
                 "largest_parameter_difference": difference,
                 "env_steps_per_s": {
-                    side: round(steps / statistics.fmean(t), 1) for side, t in times.items()
+                    side: round(config.eval_every / statistics.fmean(t), 1)
+                    for side, t in times.items()
                 },
                 "chunk_time_over_default": round(statistics.median(ratios), 4),
                 "chunk_time_over_default_ci95": _common.median_interval(ratios, digits=4),

@@ -62,12 +62,10 @@ def worker(variant: str, seeds: int, chunks: int) -> dict[str, Any]:
     import numpy as np
 
     from std3_jax import trainer
-    from std3_jax.variants import make_hyperparams, stack
 
     config = _common.peers_setup(total_steps=21_000, use_smoothing=variant != "td3")
     setup = trainer.make_setup(config)
-    hparams = stack([make_hyperparams(config, variant)] * seeds)
-    keys = jax.random.split(jax.random.PRNGKey(0), seeds)
+    keys, hparams = _common.run_inputs(config, variant, seeds)
     init = jax.jit(jax.vmap(lambda k, h: trainer.init(setup, k, h)))
     state = jax.block_until_ready(init(keys, hparams))
     chunk = jax.jit(jax.vmap(lambda s: trainer.train_chunk(setup, s)[0]), donate_argnums=0)

@@ -31,7 +31,7 @@ import jax
 from std3_jax.config import TrainConfig
 from std3_jax.machine import machine_info
 from std3_jax.trainer import make_train
-from std3_jax.variants import VARIANTS, make_hyperparams, stack
+from std3_jax.variants import VARIANTS
 
 if __package__:
     from benchmarks import _common
@@ -43,8 +43,7 @@ def _chunk_and_state(config: TrainConfig, variant: str, num_seeds: int) -> tuple
     """The vmapped, donating `train_chunk` of `variant` and its initial state."""
     config = config.replace(use_smoothing=variant != "td3")  # TD3 compiled without R_smooth
     trainer = make_train(config)
-    hparams = stack([make_hyperparams(config, variant)] * num_seeds)
-    keys = jax.random.split(jax.random.PRNGKey(0), num_seeds)
+    keys, hparams = _common.run_inputs(config, variant, num_seeds)
     state = jax.block_until_ready(jax.jit(jax.vmap(trainer.init))(keys, hparams))
     return jax.jit(jax.vmap(trainer.train_chunk), donate_argnums=0), state
 
