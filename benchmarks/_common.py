@@ -35,6 +35,7 @@ else:  # `import _common` from a script in this folder
     import _lists
 
 split_names = _lists.split_names
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))  # the checkout's root
 
 
 def setup_process(host_devices: int | None = None, *, compilation_cache: bool = True) -> None:

@@ -18,7 +18,10 @@ same state ends in the same actor parameters, bit for bit, or else gives the lar
 difference. It then times `--rounds` chunks of each in turn (ABAB…, then BABA…), so that
 a drift of a shared machine hits both alike, and gives the median of the per-round time
 ratios, with its 95 % bootstrap interval. A faster compile is no gain if training runs
-slower for longer than the compile saved.
+slower for longer than the compile saved. Each set runs in a fresh worker process: these
+are debug options, and some crash XLA:CPU on some CPUs (oneDNN's dots segfault on an AMD
+EPYC without AVX-512, JAX 0.10.2). A set whose worker dies is reported as `failed`, with
+its signal or exit code, and the other sets are still measured.
 
     python -m benchmarks.compile_time [--variant td3] [--options legacy_emitters,…]
         [--steps 250] [--rounds 40] [--out FILE]
@@ -27,8 +30,12 @@ slower for longer than the compile saved.
 from __future__ import annotations
 
 import argparse
+import json
 import resource
+import signal
 import statistics
+import subprocess
+import sys
 import time
 from collections.abc import Callable, Sequence
 from typing import Any
@@ -173,6 +180,71 @@ def measure_options(
     return rows
 
 
+def _worker_command(name: str, variant: str, steps: int, rounds: int) -> list[str]:
+    return [
+        sys.executable,
+        "-m",
+        "benchmarks.compile_time",
+        "--worker",
+        name,
+        "--variant",
+        variant,
+        "--steps",
+        str(steps),
+        "--rounds",
+        str(rounds),
+    ]
+
+
+def _failure(returncode: int) -> str:
+    if returncode < 0:
+        try:
+            return f"killed by {signal.Signals(-returncode).name}"
+        except ValueError:
+            return f"killed by signal {-returncode}"
+    return f"exit code {returncode}"
+
+
+def measure_options_in_workers(
+    names: Sequence[str], variant: str, steps: int, rounds: int
+) -> list[dict[str, Any]]:
+    """Part 2 with each option set in its own fresh process (`measure_options` there); a
+    worker that dies gives a row with `failed` and the tail of its stderr."""
+    rows = []
+    for name in names:
+        result = subprocess.run(
+            _worker_command(name, variant, steps, rounds),
+            capture_output=True,
+            text=True,
+            env=_common.subprocess_env(
+                PYTHONPATH=_common.REPO
+            ),  # this tree's std3_jax and benchmarks
+            cwd=_common.REPO,
+        )
+        if result.returncode == 0:
+            rows.append(json.loads(result.stdout.strip().splitlines()[-1]))
+            continue
+        rows.append(
+            {
+                "options": name,
+                "compiler_options": OPTION_SETS.get(name),
+                "failed": _failure(result.returncode),
+                "stderr_tail": result.stderr.strip().splitlines()[-5:],
+            }
+        )
+        print(f"{name}: {rows[-1]['failed']}", file=sys.stderr, flush=True)
+    return rows
+
+
+def _option_chunk_config(variant: str, steps: int, rounds: int) -> TrainConfig:
+    """The options' chunk: `steps` env steps, enough of them for `rounds` paired rounds."""
+    return _common.peers_setup(
+        total_steps=1_000 + steps * (rounds + 2),
+        eval_every=steps,
+        use_smoothing=variant != "td3",  # as the CLI: only td3 compiles plain TD3
+    )
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--variant", default="td3", choices=list(VARIANTS))
@@ -180,21 +252,25 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=250, help="env steps per timed chunk")
     parser.add_argument("--rounds", type=int, default=40, help="paired chunks per option set")
     parser.add_argument("--out", default=None, help="also write the JSON here")
+    parser.add_argument("--worker", default=None, help=argparse.SUPPRESS)  # one option set
     args = parser.parse_args()
     names = _common.choose_names(parser, args.options, list(OPTION_SETS), "--options")
     if args.steps < 2 or args.steps % 2:
         parser.error(f"--steps must be an even number >= 2 (policy_delay 2), got {args.steps}")
     if args.rounds < 1:
         parser.error(f"--rounds must be >= 1, got {args.rounds}")
+    if args.worker is not None and args.worker not in OPTION_SETS:
+        parser.error(f"--worker {args.worker!r}: not an option set")
     _common.setup_process(host_devices=1, compilation_cache=False)
+    if args.worker is not None:
+        chunk = _option_chunk_config(args.variant, args.steps, args.rounds)
+        options = {args.worker: OPTION_SETS[args.worker]}
+        (row,) = measure_options(chunk, args.variant, options, args.rounds)
+        print(json.dumps(row), flush=True)
+        return
     smoothing = args.variant != "td3"  # as the CLI: only td3 compiles plain TD3
-    # The CLI's round for the peers' 21 000 steps; the options' chunks are `--steps` long.
+    # The CLI's round for the peers' 21 000 steps.
     cli_round = _common.peers_setup(total_steps=21_000, eval_every=5_000, use_smoothing=smoothing)
-    chunk = _common.peers_setup(
-        total_steps=1_000 + args.steps * (args.rounds + 2),
-        eval_every=args.steps,
-        use_smoothing=smoothing,
-    )
     report = {
         "benchmark": "compile_time",
         "machine": machine_info(),
@@ -202,9 +278,7 @@ def main() -> None:
         "programs": measure_programs(cli_round, args.variant),
         "steps": args.steps,
         "rounds": args.rounds,
-        "options": measure_options(
-            chunk, args.variant, {n: OPTION_SETS[n] for n in names}, args.rounds
-        ),
+        "options": measure_options_in_workers(names, args.variant, args.steps, args.rounds),
     }
     _common.emit_json(report, args.out)
 

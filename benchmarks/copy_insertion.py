@@ -28,7 +28,6 @@ from __future__ import annotations
 import argparse
 import hashlib
 import json
-import os
 import re
 import statistics
 import subprocess
@@ -44,7 +43,6 @@ if __package__:
 else:  # `python benchmarks/copy_insertion.py`: this folder is sys.path[0]
     import _common
 
-REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 FLAG = "--xla_cpu_copy_insertion_use_region_analysis"
 SETTINGS = {"default": f"{FLAG}=false", "region_analysis": f"{FLAG}=true"}
 
@@ -95,10 +93,10 @@ def worker(variant: str, seeds: int, chunks: int) -> dict[str, Any]:
 
 def measure(setting: str, variant: str, seeds: int, chunks: int) -> dict[str, Any]:
     """One fresh worker process with `setting`'s XLA_FLAGS."""
-    env = _common.subprocess_env(PYTHONPATH=REPO, XLA_FLAGS=SETTINGS[setting])
+    env = _common.subprocess_env(PYTHONPATH=_common.REPO, XLA_FLAGS=SETTINGS[setting])
     command = [sys.executable, "-m", "benchmarks.copy_insertion", "--worker"]
     command += ["--variants", variant, "--seeds", str(seeds), "--chunks", str(chunks)]
-    result = subprocess.run(command, capture_output=True, text=True, env=env, cwd=REPO)
+    result = subprocess.run(command, capture_output=True, text=True, env=env, cwd=_common.REPO)
     if result.returncode != 0:
         raise RuntimeError(f"{setting}: the worker failed:\n{result.stderr[-2000:]}")
     row = json.loads(result.stdout.strip().splitlines()[-1])

@@ -43,7 +43,6 @@ if __package__:
 else:  # `python benchmarks/single_run.py`: this folder is sys.path[0]
     import _common
 
-REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SETTINGS: dict[str, tuple[list[str], dict[str, str]]] = {
     "default": ([], {}),
     "exact": (["--exact"], {}),
@@ -67,7 +66,7 @@ def measure(setting: str, variant: str, seeds: int, total_steps: int, eval_every
     extra_args, extra_env = SETTINGS[setting]
     with tempfile.TemporaryDirectory() as tmp:
         env = _common.subprocess_env(
-            XDG_CACHE_HOME=os.path.join(tmp, "cache"), PYTHONPATH=REPO, **extra_env
+            XDG_CACHE_HOME=os.path.join(tmp, "cache"), PYTHONPATH=_common.REPO, **extra_env
         )
         out = os.path.join(tmp, "run")
         command = [

@@ -40,6 +40,7 @@ def test_an_option_set_is_paired_with_the_default_round_by_round():
         (["--options", "fast"], "--options 'fast': the valid ones are legacy_emitters"),
         (["--steps", "3"], "--steps must be an even number >= 2"),
         (["--rounds", "0"], "--rounds must be >= 1"),
+        (["--worker", "fast"], "--worker 'fast': not an option set"),
     ],
 )
 def test_bad_arguments_are_refused_before_anything_compiles(monkeypatch, capsys, argv, message):
@@ -48,3 +49,39 @@ def test_bad_arguments_are_refused_before_anything_compiles(monkeypatch, capsys,
         compile_time.main()
     assert stop.value.code == 2
     assert message in capsys.readouterr().err
+
+
+def _fake_worker(code: str):
+    return lambda name, variant, steps, rounds: [sys.executable, "-c", code]
+
+
+def test_each_option_set_runs_in_its_own_worker_and_a_dead_one_is_reported(monkeypatch):
+    # a worker prints its row as the last line of its stdout
+    row = '{"options": "legacy_emitters", "chunk_time_over_default": 1.04}'
+    monkeypatch.setattr(
+        compile_time, "_worker_command", _fake_worker(f"print('x'); print({row!r})")
+    )
+    (ok,) = compile_time.measure_options_in_workers(["legacy_emitters"], "td3", 2, 1)
+    assert ok == {"options": "legacy_emitters", "chunk_time_over_default": 1.04}
+
+    # a segfault in XLA:CPU kills the worker, not the benchmark
+    crash = "import os, sys; print('in XLA', file=sys.stderr); os.kill(os.getpid(), 11)"
+    monkeypatch.setattr(compile_time, "_worker_command", _fake_worker(crash))
+    dead, next_one = compile_time.measure_options_in_workers(
+        ["onednn_dots", "llvm_o1"], "td3", 2, 1
+    )
+    assert dead["options"] == "onednn_dots" and dead["failed"] == "killed by SIGSEGV"
+    assert dead["compiler_options"] == compile_time.OPTION_SETS["onednn_dots"]
+    assert dead["stderr_tail"] == ["in XLA"]
+    assert next_one["options"] == "llvm_o1"  # the next set still ran
+    monkeypatch.setattr(compile_time, "_worker_command", _fake_worker("raise SystemExit(3)"))
+    (exited,) = compile_time.measure_options_in_workers(["llvm_o1"], "td3", 2, 1)
+    assert exited["failed"] == "exit code 3"
+
+
+def test_the_worker_command_names_its_option_set_and_chunk():
+    command = compile_time._worker_command("llvm_o1", "std3_c_fix", 250, 40)
+    assert command[:3] == [sys.executable, "-m", "benchmarks.compile_time"]
+    assert command[3:] == [
+        "--worker", "llvm_o1", "--variant", "std3_c_fix", "--steps", "250", "--rounds", "40",
+    ]  # fmt: skip
