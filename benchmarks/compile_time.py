@@ -216,9 +216,8 @@ def measure_options_in_workers(
             _worker_command(name, variant, steps, rounds),
             capture_output=True,
             text=True,
-            env=_common.subprocess_env(
-                PYTHONPATH=_common.REPO
-            ),  # this tree's std3_jax and benchmarks
+            # this tree's std3_jax and benchmarks, whatever the venv's editable install points at
+            env=_common.subprocess_env(PYTHONPATH=_common.REPO),
             cwd=_common.REPO,
         )
         if result.returncode == 0:
@@ -227,7 +226,7 @@ def measure_options_in_workers(
         rows.append(
             {
                 "options": name,
-                "compiler_options": OPTION_SETS.get(name),
+                "compiler_options": OPTION_SETS[name],
                 "failed": _failure(result.returncode),
                 "stderr_tail": result.stderr.strip().splitlines()[-5:],
             }
@@ -236,13 +235,16 @@ def measure_options_in_workers(
     return rows
 
 
+def _setup(variant: str, total_steps: int, eval_every: int) -> TrainConfig:
+    """The peers' setup for `variant`: as the CLI, only td3 compiles plain TD3."""
+    return _common.peers_setup(
+        total_steps=total_steps, eval_every=eval_every, use_smoothing=variant != "td3"
+    )
+
+
 def _option_chunk_config(variant: str, steps: int, rounds: int) -> TrainConfig:
     """The options' chunk: `steps` env steps, enough of them for `rounds` paired rounds."""
-    return _common.peers_setup(
-        total_steps=1_000 + steps * (rounds + 2),
-        eval_every=steps,
-        use_smoothing=variant != "td3",  # as the CLI: only td3 compiles plain TD3
-    )
+    return _setup(variant, total_steps=1_000 + steps * (rounds + 2), eval_every=steps)
 
 
 def main() -> None:
@@ -268,9 +270,7 @@ def main() -> None:
         (row,) = measure_options(chunk, args.variant, options, args.rounds)
         print(json.dumps(row), flush=True)
         return
-    smoothing = args.variant != "td3"  # as the CLI: only td3 compiles plain TD3
-    # The CLI's round for the peers' 21 000 steps.
-    cli_round = _common.peers_setup(total_steps=21_000, eval_every=5_000, use_smoothing=smoothing)
+    cli_round = _setup(args.variant, total_steps=21_000, eval_every=5_000)  # the peers' run
     report = {
         "benchmark": "compile_time",
         "machine": machine_info(),
