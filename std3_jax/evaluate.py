@@ -159,4 +159,6 @@ def _main(args: argparse.Namespace) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from std3_jax import runtime
+
+    runtime.exit_process(main())

@@ -15,9 +15,11 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import gc
 import os
+import sys
 from collections.abc import Sequence
-from typing import Any
+from typing import Any, NoReturn
 
 import jax
 import numpy as np
@@ -75,6 +77,21 @@ def enable_compilation_cache(directory: str | None = None) -> None:
     """Persist compiled programs, so a second run (or a resume) starts in seconds."""
     jax.config.update("jax_compilation_cache_dir", directory or compilation_cache_dir())
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+
+
+def exit_process(code: int) -> NoReturn:
+    """Leave the process with exit status `code` (the CLIs' last step).
+
+    The interpreter's finalization ends with a garbage collection over every object still
+    alive; with JAX, brax and MuJoCo imported that is 0.4 s of a CLI process
+    (`benchmarks/startup.py`). Freezing them first skips it. Only objects in reference
+    cycles then go without their finalizers, which the interpreter never promises at exit
+    anyway; the run directory, its checkpoints and the TensorBoard writer are closed by then.
+    """
+    sys.stdout.flush()
+    sys.stderr.flush()
+    gc.freeze()
+    sys.exit(code)
 
 
 def start_devices() -> list[jax.Device]:
