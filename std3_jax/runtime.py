@@ -1,5 +1,5 @@
 """Process set-up shared by the CLI and the benchmarks: devices, the run-axis sharding, the
-persistent compilation cache, and the processes of a `jax.distributed` job.
+persistent compilation cache, the processes of a `jax.distributed` job, and the exit.
 
 `use_all_cores`, `use_xla_cpu_flags` and `initialize_processes` must run before JAX starts
 its backends (before the first array is made).
@@ -83,7 +83,7 @@ def exit_process(code: int) -> NoReturn:
     """Leave the process with exit status `code` (the CLIs' last step).
 
     The interpreter's finalization ends with a garbage collection over every object still
-    alive; with JAX, brax and MuJoCo imported that is 0.4 s of a CLI process
+    alive; with JAX, brax and MuJoCo imported that is about half a second of a CLI process
     (`benchmarks/startup.py`). Freezing them first skips it. Only objects in reference
     cycles then go without their finalizers, which the interpreter never promises at exit
     anyway; the run directory, its checkpoints and the TensorBoard writer are closed by then.
