@@ -84,6 +84,13 @@ def peers_setup(**changes: Any) -> TrainConfig:
     return TrainConfig(**{**base, **changes})
 
 
+def for_variant(config: TrainConfig, variant: str) -> TrainConfig:
+    """`config` with the static switches that `variant` compiles with, as the CLI sets them
+    (`variants.with_default_switches`): only td3 compiles plain TD3, without μ(s_{t+1}),
+    and only td3_reward_penalty the reward penalty."""
+    return config.replace(**with_default_switches({}, parse_variants(variant)))
+
+
 def run_inputs(config: TrainConfig, variant: str, seeds: int) -> tuple[jax.Array, HyperParams]:
     """`init`'s vmapped inputs for `seeds` runs of `variant`: PRNG keys split from
     PRNGKey(0) and the variant's hyperparameters, stacked."""

@@ -237,8 +237,8 @@ def measure_options_in_workers(
 
 def _setup(variant: str, total_steps: int, eval_every: int) -> TrainConfig:
     """The peers' setup for `variant`: as the CLI, only td3 compiles plain TD3."""
-    return _common.peers_setup(
-        total_steps=total_steps, eval_every=eval_every, use_smoothing=variant != "td3"
+    return _common.for_variant(
+        _common.peers_setup(total_steps=total_steps, eval_every=eval_every), variant
     )
 
 

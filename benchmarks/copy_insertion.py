@@ -61,7 +61,7 @@ def worker(variant: str, seeds: int, chunks: int) -> dict[str, Any]:
 
     from std3_jax import trainer
 
-    config = _common.peers_setup(total_steps=21_000, use_smoothing=variant != "td3")
+    config = _common.for_variant(_common.peers_setup(total_steps=21_000), variant)
     setup = trainer.make_setup(config)
     keys, hparams = _common.run_inputs(config, variant, seeds)
     init = jax.jit(jax.vmap(lambda k, h: trainer.init(setup, k, h)))

@@ -46,7 +46,7 @@ from std3_jax import trainer
 from std3_jax.config import TrainConfig
 from std3_jax.machine import machine_info
 from std3_jax.variants import VARIANTS as ALL_VARIANTS
-from std3_jax.variants import make_hyperparams
+from std3_jax.variants import make_hyperparams, parse_variants, uses_smoothing
 
 if __package__:
     from benchmarks import _common
@@ -89,7 +89,8 @@ def update_matmuls(config: TrainConfig, obs_size: int, action_size: int, variant
         + 2 * mlp_matmuls(critic, batch, True, False, False)  # Q'₁, Q'₂
         + 2 * mlp_matmuls(critic, batch, True, True, False)  # Q₁, Q₂ and their gradients
     )
-    actor_rows = batch if variant == "td3" else 2 * batch  # μ(s_t), and μ(s_{t+1}) for STD3
+    # μ(s_t), and μ(s_{t+1}) where the variant has a smoothing term (STD3)
+    actor_rows = 2 * batch if uses_smoothing(parse_variants(variant)) else batch
     actor_update = mlp_matmuls(actor, actor_rows, True, True, False) + mlp_matmuls(
         critic, batch, True, False, True
     )  # Q₁(s, μ(s)) only, its gradient with respect to the action
@@ -193,7 +194,7 @@ def _xla_flops(fn: Any, *args: Any) -> float:
 
 
 def measure(config: TrainConfig, variant: str, blocks: int, rounds: int) -> dict[str, Any]:
-    config = config.replace(use_smoothing=variant != "td3")
+    config = _common.for_variant(config, variant)
     setup = trainer.make_setup(config)
     info = setup.info
     needed = update_matmuls(config, info.observation_size, info.action_size, variant)

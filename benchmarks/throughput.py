@@ -41,7 +41,7 @@ else:  # `python benchmarks/throughput.py`: this folder is sys.path[0]
 
 def _chunk_and_state(config: TrainConfig, variant: str, num_seeds: int) -> tuple[Any, Any]:
     """The vmapped, donating `train_chunk` of `variant` and its initial state."""
-    config = config.replace(use_smoothing=variant != "td3")  # TD3 compiled without R_smooth
+    config = _common.for_variant(config, variant)
     trainer = make_train(config)
     keys, hparams = _common.run_inputs(config, variant, num_seeds)
     state = jax.block_until_ready(jax.jit(jax.vmap(trainer.init))(keys, hparams))

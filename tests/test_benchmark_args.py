@@ -26,6 +26,16 @@ def _parser() -> argparse.ArgumentParser:
     return argparse.ArgumentParser(prog="bench")
 
 
+@pytest.mark.parametrize(
+    "variant, smoothing, penalty",
+    [("td3", False, False), ("std3_c_fix", True, False), ("td3_reward_penalty", False, True)],
+)
+def test_a_benchmark_compiles_each_variant_with_the_clis_switches(variant, smoothing, penalty):
+    config = _common.for_variant(_common.peers_setup(use_smoothing=True), variant)
+    assert (config.use_smoothing, config.use_reward_penalty) == (smoothing, penalty)
+    assert config.env == "pendulum" and config.warmup_steps == 1000  # the rest stays
+
+
 def test_choose_counts_known_values():
     assert _common.choose_counts(_parser(), " 1, 2,,8 ", "--seeds") == [1, 2, 8]
 

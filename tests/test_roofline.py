@@ -34,6 +34,8 @@ def test_std3_update_needs_the_actor_on_twice_the_rows():
     std3 = roofline.flops(roofline.update_matmuls(TINY, 3, 1, "std3_c_fix"))
     actor_pass = roofline.flops(roofline.mlp_matmuls([3, 16, 12, 1], 8, True, True, False))
     assert std3 - td3 == actor_pass
+    # the reward penalty is TD3's update: no μ(s_{t+1}) pass
+    assert roofline.flops(roofline.update_matmuls(TINY, 3, 1, "td3_reward_penalty")) == td3
 
 
 def test_interleaved_best_s_threads_donated_state_and_keeps_the_best():
