@@ -1,4 +1,5 @@
-"""The benchmarks refuse a bad comma-separated list before they build or train anything."""
+"""The benchmarks' shared arguments: a bad comma-separated list stops them before they build or
+train anything, and each variant compiles with the CLI's switches."""
 
 from __future__ import annotations
 
