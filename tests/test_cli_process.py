@@ -252,6 +252,9 @@ def test_resume_extends_the_run_on_another_device_count(finished_run, cache, tmp
     assert steps == [s for s in range(600, 1000, 100) for _ in range(4)]
     with open(os.path.join(run, "summary.json")) as f:
         assert json.load(f)["protocol"]["total_steps"] == 900
+    with open(os.path.join(run, "run.log")) as f:  # trained on 2, resumed on `devices`
+        resumed = [line for line in f if " resume after chunk " in line]
+    assert len(resumed) == 1 and f" of {devices} devices " in resumed[0], resumed
 
 
 def test_a_finished_run_is_byte_identical_after_failed_starts(finished_run, cache, tmp_path):
