@@ -38,6 +38,7 @@ else:  # `python benchmarks/startup.py`: this folder is sys.path[0]
     import _common
 
 EXITS = ("cli", "plain")
+TIMES = ("wall_s", "imports_s", "start_s", "exit_s")  # each setting's medians
 # The packages whose cumulative `-X importtime` the breakdown reports, where imported.
 PACKAGES = (
     "std3_jax",
@@ -79,17 +80,23 @@ def child_code(exit_kind: str) -> str:
     return _CHILD.format(exit=exit_kind)
 
 
-def measure(python: str, exit_kind: str) -> dict[str, Any]:
-    """One fresh process of `python`: its wall time, imports, start and exit in seconds."""
+def _run(python: str, *args: str) -> tuple[str, str, float, float]:
+    """`python *args` in a fresh process with this tree on PYTHONPATH: its stdout, its
+    stderr, its wall time and the clock time (`time.time()`) when it had ended; a
+    RuntimeError if it failed."""
     env = _common.subprocess_env(PYTHONPATH=_common.REPO)
     start = time.perf_counter()
-    result = subprocess.run(
-        [python, "-c", child_code(exit_kind)], capture_output=True, text=True, env=env
-    )
+    result = subprocess.run([python, *args], capture_output=True, text=True, env=env)
     wall_s, ended = time.perf_counter() - start, time.time()
     if result.returncode != 0:
         raise RuntimeError(f"{python} failed:\n{result.stderr[-2000:]}")
-    row = json.loads(result.stdout.strip().splitlines()[-1])
+    return result.stdout, result.stderr, wall_s, ended
+
+
+def measure(python: str, exit_kind: str) -> dict[str, Any]:
+    """One fresh process of `python`: its wall time, imports, start and exit in seconds."""
+    stdout, _, wall_s, ended = _run(python, "-c", child_code(exit_kind))
+    row = json.loads(stdout.strip().splitlines()[-1])
     exit_s = ended - row["last_line"]
     return {
         "python": python,
@@ -120,23 +127,15 @@ def parse_importtime(stderr: str) -> dict[str, float]:
 def import_breakdown(python: str) -> dict[str, float]:
     """The cumulative import time of each of `PACKAGES` that `import std3_jax.train`
     imports, in one `-X importtime` process of `python`."""
-    env = _common.subprocess_env(PYTHONPATH=_common.REPO)
-    result = subprocess.run(
-        [python, "-X", "importtime", "-c", "import std3_jax.train"],
-        capture_output=True,
-        text=True,
-        env=env,
-    )
-    if result.returncode != 0:
-        raise RuntimeError(f"{python} failed:\n{result.stderr[-2000:]}")
-    times = parse_importtime(result.stderr)
+    _, stderr, _, _ = _run(python, "-X", "importtime", "-c", "import std3_jax.train")
+    times = parse_importtime(stderr)
     return {name: round(times[name], 3) for name in PACKAGES if name in times}
 
 
 def summarize(rows: list[dict[str, Any]]) -> dict[str, Any]:
     """Medians and their 95 % intervals of one setting's rows."""
     out: dict[str, Any] = {"processes": len(rows), "ml_dtypes": rows[0]["ml_dtypes"]}
-    for field in ("wall_s", "imports_s", "start_s", "exit_s"):
+    for field in TIMES:
         values = [r[field] for r in rows]
         out[field] = round(statistics.median(values), 3)
         out[f"{field}_ci95"] = _common.median_interval(values, digits=3)
@@ -146,7 +145,7 @@ def summarize(rows: list[dict[str, Any]]) -> dict[str, Any]:
 def paired_differences(a: list[dict[str, Any]], b: list[dict[str, Any]]) -> dict[str, Any]:
     """Per field, the median of b − a over the rounds (each round measured both in turn)."""
     out: dict[str, Any] = {}
-    for field in ("wall_s", "imports_s", "start_s", "exit_s"):
+    for field in TIMES:
         values = [y[field] - x[field] for x, y in zip(a, b, strict=True)]
         out[field] = round(statistics.median(values), 3)
         out[f"{field}_ci95"] = _common.median_interval(values, digits=3)

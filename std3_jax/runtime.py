@@ -88,8 +88,6 @@ def exit_process(code: int) -> NoReturn:
     cycles then go without their finalizers, which the interpreter never promises at exit
     anyway; the run directory, its checkpoints and the TensorBoard writer are closed by then.
     """
-    sys.stdout.flush()
-    sys.stderr.flush()
     gc.freeze()
     sys.exit(code)
 
