@@ -59,6 +59,7 @@ __all__ = [
 ]
 
 MAX_RUNS = 65_536
+SEED_LIMIT = 2**32  # seeds are 0 … SEED_LIMIT − 1 (`jax.random.PRNGKey` without x64)
 
 
 # ----- the run spec and its inputs ----------------------------------------------------------
@@ -75,6 +76,14 @@ def make_spec(
     facts (`exact`: the padded run-axis layout, `runtime.run_layout`)."""
     if isinstance(seeds, bool) or not isinstance(seeds, int) or not 1 <= seeds <= MAX_RUNS:
         raise ConfigError(f"seeds must be an integer in [1, {MAX_RUNS}], got {seeds!r}")
+    if isinstance(first_seed, bool) or not isinstance(first_seed, int) or first_seed < 0:
+        raise ConfigError(f"first_seed must be a non-negative integer, got {first_seed!r}")
+    if first_seed + seeds > SEED_LIMIT:
+        # jax.random.PRNGKey keeps the low 32 bits: seed 2**32 would train seed 0 again
+        raise ConfigError(
+            f"seeds {first_seed}..{first_seed + seeds - 1} pass {SEED_LIMIT - 1}, the largest "
+            "seed a 32-bit PRNG key holds (first_seed + seeds must be at most 2**32)"
+        )
     parsed: tuple[Variant, ...] = parse_variants(variants)
     grid = sweep_lib.as_sweep(sweep)
     grid_points = sweep_lib.points(grid)
@@ -203,6 +212,7 @@ def prepare(
     overwrite: bool = False,
     sweep: sweep_lib.SweepLike = None,
     exact: bool = False,
+    first_seed: int = 0,
 ) -> Prepared:
     """Every check of a new run, in order; raises a `Std3Error` and writes nothing.
 
@@ -214,7 +224,7 @@ def prepare(
     grid = sweep_lib.as_sweep(sweep)  # a bad sweep is refused before any device starts
     devices = runtime.start_devices()
     setup = make_setup(config)
-    spec = make_spec(config, variants, seeds, setup, sweep=grid, exact=exact)
+    spec = make_spec(config, variants, seeds, setup, first_seed, sweep=grid, exact=exact)
     prepared = Prepared(run_dir, spec, setup, devices, resume=False, overwrite=overwrite)
     check_memory(config, setup, *prepared.memory_share())
     return prepared
@@ -273,6 +283,7 @@ def run(
     sweep: sweep_lib.SweepLike = None,
     exact: bool = False,
     tensorboard: str | None = None,
+    first_seed: int = 0,
 ) -> dict[str, Any]:
     """Train all runs of `variants` × sweep points × `seeds` in one compiled program; write
     `out_dir`.
@@ -280,7 +291,7 @@ def run(
     Args:
       config: the run configuration (ignored with `resume`: the directory's is used).
       variants: variant names ("td3,std3_c_lin" or a list).
-      seeds: number of seeds per variant (seeds 0..seeds-1).
+      seeds: number of seeds per variant (seeds first_seed … first_seed + seeds − 1).
       out_dir: the run directory (see `rundir`).
       resume: continue the run in `out_dir` from its newest readable checkpoint.
       overwrite: replace a run already in `out_dir` (otherwise a non-empty directory is
@@ -301,6 +312,8 @@ def run(
         with `resume`: the directory's layout is kept).
 
       tensorboard: also write TensorBoard scalars here (`loop.tensorboard_hook`).
+      first_seed: the first seed: `seeds=2, first_seed=3` trains seeds 3 and 4, to add seeds
+        to an experiment (ignored with `resume`: the directory's seeds are kept).
 
     Returns:
       The summary dict (also written to summary.json).
@@ -315,7 +328,14 @@ def run(
             if config is None:
                 raise ConfigError("run() needs a config unless resume=True")
             prepared = prepare(
-                config, variants, seeds, out_dir, overwrite=overwrite, sweep=sweep, exact=exact
+                config,
+                variants,
+                seeds,
+                out_dir,
+                overwrite=overwrite,
+                sweep=sweep,
+                exact=exact,
+                first_seed=first_seed,
             )
     default_best, default_last = summary.default_protocol(prepared.spec.config.env)
     summary_best = default_best if summary_best is None else summary_best

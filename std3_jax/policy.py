@@ -35,7 +35,7 @@ def choose_run(spec: Any, variant: str | None, seed: int | None) -> tuple[str, i
 
 
 def load_policy(
-    run_dir: str, variant: str | None = None, seed: int = 0
+    run_dir: str, variant: str | None = None, seed: int | None = None
 ) -> Callable[[jax.Array], jax.Array]:
     """The deterministic policy μ of one run, in the environment's own units.
 
@@ -49,7 +49,7 @@ def load_policy(
       run_dir: the `--out` directory of `python -m std3_jax.train`.
       variant: which variant, or in a sweep which variant at which point, by its label
         (`std3_s_lin[lin_max_weight=0.4]`); may be omitted when the run has only one.
-      seed: which seed of that variant.
+      seed: which seed of that variant; None: the run's first (0 unless `--first-seed`).
 
     A variant or seed the run does not have raises a `ConfigError` naming what it has.
     """

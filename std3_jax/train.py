@@ -10,6 +10,7 @@ import argparse
 import os
 import sys
 import time
+from typing import Literal
 
 DEFAULT_ENV = "pendulum"
 DEFAULT_VARIANTS = "td3,std3_c_lin"
@@ -74,6 +75,13 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument(
         "--seeds", default=None, help=f"seeds per variant (default {DEFAULT_SEEDS})"
+    )
+    parser.add_argument(
+        "--first-seed",
+        default=None,
+        metavar="S",
+        help="the first seed (default 0): --seeds 3 --first-seed 3 trains seeds 3, 4, 5, to add "
+        "seeds to an experiment",
     )
     parser.add_argument(
         "--total-steps",
@@ -156,7 +164,7 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _int_flag(flag: str, raw: str | None) -> int | None:
+def _int_flag(flag: str, raw: str | None, minimum: Literal[0, 1] = 1) -> int | None:
     from std3_jax.config import parse_int
     from std3_jax.errors import ConfigError
 
@@ -166,8 +174,9 @@ def _int_flag(flag: str, raw: str | None) -> int | None:
         value = parse_int(raw)
     except (ValueError, OverflowError):
         raise ConfigError(f"{flag} expects an integer, got {raw!r}") from None
-    if value <= 0:
-        raise ConfigError(f"{flag} must be a positive integer, got {raw}")
+    if value < minimum:
+        kind = "positive" if minimum == 1 else "non-negative"
+        raise ConfigError(f"{flag} must be a {kind} integer, got {raw}")
     return value
 
 
@@ -184,7 +193,8 @@ def _fraction_flag(flag: str, raw: str | None) -> float | None:
 
 
 def resolve(args: argparse.Namespace):
-    """Parse and validate a new run's flags; returns (config, variants, seeds, out)."""
+    """Parse and validate a new run's flags; returns (config, variants, seeds, first seed,
+    out)."""
     from std3_jax import presets
     from std3_jax.config import parse_overrides
     from std3_jax.errors import ConfigError
@@ -208,10 +218,11 @@ def resolve(args: argparse.Namespace):
     seeds = _int_flag("--seeds", args.seeds) or DEFAULT_SEEDS
     if seeds > MAX_RUNS:
         raise ConfigError(f"--seeds must be at most {MAX_RUNS}, got {seeds}")
+    first_seed = _int_flag("--first-seed", args.first_seed, minimum=0) or 0  # range: make_spec
     out = args.out if args.out is not None else f"runs/{env}"
     if not out.strip():
         raise ConfigError("--out must be a non-empty path")
-    return config, ",".join(v.name for v in variants), seeds, out
+    return config, ",".join(v.name for v in variants), seeds, first_seed, out
 
 
 def _check_resume_flags(args: argparse.Namespace) -> None:
@@ -224,6 +235,7 @@ def _check_resume_flags(args: argparse.Namespace) -> None:
             ("--backend", args.backend),
             ("--variant", args.variant),
             ("--seeds", args.seeds),
+            ("--first-seed", args.first_seed),
             ("--eval-every", args.eval_every),
             ("--preset", args.preset),
             ("--out", args.out),
@@ -281,7 +293,7 @@ def _main(args: argparse.Namespace) -> int:
             total_steps = _int_flag("--total-steps", args.total_steps)
             prepared = experiment.prepare_resume(args.resume, total_steps)
         else:
-            config, variants, seeds, out = resolve(args)
+            config, variants, seeds, first_seed, out = resolve(args)
             sweep = parse_sweep(args.sweep)
             prepared = experiment.prepare(
                 config,
@@ -291,6 +303,7 @@ def _main(args: argparse.Namespace) -> int:
                 overwrite=args.overwrite,
                 sweep=sweep,
                 exact=args.exact,
+                first_seed=first_seed,
             )
         spec = prepared.spec
         config = spec.config

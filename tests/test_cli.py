@@ -72,6 +72,13 @@ BAD_INPUTS = [
     (["--set", "buffer_size=1e9"], RESOURCE, "GiB for their buffers and networks"),
     (["--set", "actor_hidden=60000,60000"], RESOURCE, "actor_hidden=(60000, 60000)"),
     (["--seeds", "30000"], RESOURCE, "60000 runs need about"),
+    (["--first-seed", "-1"], CONFIG, "--first-seed must be a non-negative integer, got -1"),
+    (["--first-seed", "1.5"], CONFIG, "--first-seed expects an integer, got '1.5'"),
+    (
+        ["--seeds", "2", "--first-seed", str(2**32 - 1)],
+        CONFIG,
+        "seeds 4294967295..4294967296 pass 4294967295, the largest seed a 32-bit PRNG key",
+    ),
     (["--summary-best", "0"], CONFIG, "--summary-best must be a positive integer"),
     (["--summary-best", "2.5"], CONFIG, "--summary-best expects an integer, got '2.5'"),
     (["--summary-last", "1.5"], CONFIG, "--summary-last must be in (0, 1]"),
@@ -165,6 +172,7 @@ def test_a_foreign_or_broken_run_directory_is_named(
     [
         (["--set", "gamma=0.9"], "--set cannot change it"),
         (["--seeds", "5"], "--seeds cannot change it"),
+        (["--first-seed", "3"], "--first-seed cannot change it"),
         (["--variant", "td3"], "--variant cannot change it"),
         (["--total-steps", "600"], "--total-steps 600 is less than the run's total_steps 700"),
     ],
@@ -228,13 +236,15 @@ def test_the_flags_of_a_new_run_reach_its_config():
     args = train.build_parser().parse_args(
         ["--env", "mountain_car_continuous", "--preset", "paper", "--seeds", "2"]
         + ["--total-steps", "60000", "--eval-every", "10000", "--variant", "std3_s_adapt"]
-        + ["--set", "fix_weight=0.7", "--set", "actor_hidden=64x64"]
+        + ["--set", "fix_weight=0.7", "--set", "actor_hidden=64x64", "--first-seed", "7"]
     )
-    config, variants, seeds, out = train.resolve(args)
+    config, variants, seeds, first_seed, out = train.resolve(args)
     assert (config.env, config.noise_type, config.gamma) == ("mountain_car_continuous", "ou", 0.99)
     assert (config.total_steps, config.eval_every, config.fix_weight) == (60_000, 10_000, 0.7)
     assert config.actor_hidden == (64, 64)
-    assert (variants, seeds, out) == ("std3_s_adapt", 2, "runs/mountain_car_continuous")
+    assert (variants, seeds, first_seed) == ("std3_s_adapt", 2, 7)
+    assert out == "runs/mountain_car_continuous"
+    assert train.resolve(train.build_parser().parse_args([]))[1:4] == ("td3,std3_c_lin", 3, 0)
 
 
 def test_help_lists_every_env_and_variant_and_the_defaults(capsys):

@@ -164,13 +164,22 @@ def test_make_train_fn_equals_the_host_loop(tmp_path):
     np.testing.assert_array_equal(final.env_steps, [700, 700])
 
 
-def _run(tmp_path, name, variants, seeds, config=TINY, exact=False):
+def _run(tmp_path, name, variants, seeds, config=TINY, exact=False, first_seed=0):
     out = os.path.join(tmp_path, name)
-    experiment.run(config, variants, seeds, out, progress=False, make_plots=False, exact=exact)
+    experiment.run(
+        config,
+        variants,
+        seeds,
+        out,
+        progress=False,
+        make_plots=False,
+        exact=exact,
+        first_seed=first_seed,
+    )
     return out, experiment.read_metrics(os.path.join(out, "metrics.csv"))
 
 
-def test_run_alone_equals_run_in_vmapped_set(tmp_path):
+def test_run_alone_and_an_added_seed_equal_their_runs_in_a_vmapped_set(tmp_path):
     # exact: a run alone is padded to a run axis of two per device, like the two-seed set.
     alone_dir, alone = _run(tmp_path, "alone", "std3_c_lin", 1, exact=True)
     set_dir, together = _run(tmp_path, "set", "std3_c_lin", 2, exact=True)
@@ -183,6 +192,18 @@ def test_run_alone_equals_run_in_vmapped_set(tmp_path):
     obs = jnp.array([0.3, -0.9, 1.7])
     np.testing.assert_array_equal(
         load_policy(alone_dir, "std3_c_lin", 0)(obs), load_policy(set_dir, "std3_c_lin", 0)(obs)
+    )
+    # first_seed adds seeds to an experiment: seed 1 trained on its own is the set's seed 1
+    added_dir, added = _run(tmp_path, "added", "std3_c_lin", 1, exact=True, first_seed=1)
+    assert RunDir(added_dir).read_spec().seeds == (1,)
+    theirs = [r for r in together if r["seed"] == 1]
+    assert [r["seed"] for r in added] == [1, 1] and len(theirs) == 2
+    for a, b in zip(added, theirs):
+        for key in experiment.METRIC_COLUMNS:
+            assert a[key] == b[key], key
+    assert added[0]["eval_return"] != alone[0]["eval_return"]  # another seed, another run
+    np.testing.assert_array_equal(
+        load_policy(added_dir, "std3_c_lin")(obs), load_policy(set_dir, "std3_c_lin", 1)(obs)
     )
 
 
