@@ -181,30 +181,26 @@ def _run(tmp_path, name, variants, seeds, config=TINY, exact=False, first_seed=0
 
 def test_run_alone_and_an_added_seed_equal_their_runs_in_a_vmapped_set(tmp_path):
     # exact: a run alone is padded to a run axis of two per device, like the two-seed set.
-    alone_dir, alone = _run(tmp_path, "alone", "std3_c_lin", 1, exact=True)
     set_dir, together = _run(tmp_path, "set", "std3_c_lin", 2, exact=True)
-    assert RunDir(alone_dir).read_spec().exact  # recorded, so a resume keeps the layout
-    mine = [r for r in together if r["variant"] == "std3_c_lin" and r["seed"] == 0]
-    assert len(mine) == len(alone) == 2
-    for a, b in zip(alone, mine):
-        for key in experiment.METRIC_COLUMNS:
-            assert a[key] == b[key], key  # bit for bit, every metric
     obs = jnp.array([0.3, -0.9, 1.7])
-    np.testing.assert_array_equal(
-        load_policy(alone_dir, "std3_c_lin", 0)(obs), load_policy(set_dir, "std3_c_lin", 0)(obs)
-    )
-    # first_seed adds seeds to an experiment: seed 1 trained on its own is the set's seed 1
-    added_dir, added = _run(tmp_path, "added", "std3_c_lin", 1, exact=True, first_seed=1)
-    assert RunDir(added_dir).read_spec().seeds == (1,)
-    theirs = [r for r in together if r["seed"] == 1]
-    assert [r["seed"] for r in added] == [1, 1] and len(theirs) == 2
-    for a, b in zip(added, theirs):
-        for key in experiment.METRIC_COLUMNS:
-            assert a[key] == b[key], key
-    assert added[0]["eval_return"] != alone[0]["eval_return"]  # another seed, another run
-    np.testing.assert_array_equal(
-        load_policy(added_dir, "std3_c_lin")(obs), load_policy(set_dir, "std3_c_lin", 1)(obs)
-    )
+    # seed 0 alone, and seed 1 added to the experiment later with first_seed
+    for seed in (0, 1):
+        alone_dir, alone = _run(
+            tmp_path, f"seed{seed}", "std3_c_lin", 1, exact=True, first_seed=seed
+        )
+        spec = RunDir(alone_dir).read_spec()
+        assert spec.exact  # recorded, so a resume keeps the layout
+        assert spec.seeds == (seed,)
+        mine = [r for r in together if r["variant"] == "std3_c_lin" and r["seed"] == seed]
+        assert [r["seed"] for r in alone] == [seed, seed] and len(mine) == 2
+        for a, b in zip(alone, mine):
+            for key in experiment.METRIC_COLUMNS:
+                assert a[key] == b[key], key  # bit for bit, every metric
+        np.testing.assert_array_equal(  # load_policy's default: the run's first seed
+            load_policy(alone_dir, "std3_c_lin")(obs), load_policy(set_dir, "std3_c_lin", seed)(obs)
+        )
+    first = {r["seed"]: r["eval_return"] for r in together if r["step"] == together[0]["step"]}
+    assert first[0] != first[1]  # two seeds, two runs
 
 
 def test_outputs_and_policy(tmp_path):
