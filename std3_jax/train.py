@@ -218,7 +218,8 @@ def resolve(args: argparse.Namespace):
     seeds = _int_flag("--seeds", args.seeds) or DEFAULT_SEEDS
     if seeds > MAX_RUNS:
         raise ConfigError(f"--seeds must be at most {MAX_RUNS}, got {seeds}")
-    first_seed = _int_flag("--first-seed", args.first_seed, minimum=0) or 0  # range: make_spec
+    # its upper bound, first seed + seeds ≤ 2**32, is make_spec's check (the API's too)
+    first_seed = _int_flag("--first-seed", args.first_seed, minimum=0) or 0
     out = args.out if args.out is not None else f"runs/{env}"
     if not out.strip():
         raise ConfigError("--out must be a non-empty path")
