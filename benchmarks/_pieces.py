@@ -75,9 +75,10 @@ def train_piece(
     resume: bool,
     overwrite: bool,
     sweep: Mapping[str, Sequence[float]] | None = None,
+    first_seed: int = 0,
 ) -> float:
-    """Train (or resume) one piece in `work`; returns this call's wall time in seconds
-    (0 when it was already trained)."""
+    """Train (or resume) one piece of seeds first_seed … first_seed + seeds − 1 in `work`;
+    returns this call's wall time in seconds (0 when it was already trained)."""
     run_dir = RunDir(work)
     state = piece_state(run_dir, config.total_steps)
     if state == "finished" and not overwrite:
@@ -91,6 +92,7 @@ def train_piece(
         list(variants),
         seeds,
         work,
+        first_seed=first_seed,
         resume=state == "partial" and resume,
         overwrite=overwrite,
         progress=False,
@@ -113,6 +115,7 @@ def run_piece(
     resume: bool,
     overwrite: bool,
     sweep: Mapping[str, Sequence[float]] | None = None,
+    first_seed: int = 0,
 ) -> float:
     """`train_piece`, then `collect` into `dest`; returns this call's wall time. On an
     interrupt it keeps the wall time for the resume and exits with what to do next; on any
@@ -120,7 +123,14 @@ def run_piece(
     start = time.time()
     try:
         wall_s = train_piece(
-            config, variants, seeds, work, resume=resume, overwrite=overwrite, sweep=sweep
+            config,
+            variants,
+            seeds,
+            work,
+            resume=resume,
+            overwrite=overwrite,
+            sweep=sweep,
+            first_seed=first_seed,
         )
     except experiment.Interrupted as stopped:
         record_partial(work, time.time() - start)

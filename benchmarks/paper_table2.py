@@ -16,7 +16,10 @@ TD3 and the same seeds (TD3's rows must then agree bit for bit across the groups
 one machine; they are checked. A group trained on another machine, whose XLA CPU code may
 round differently, is compared with its own TD3, and the table says so). A plan's reruns
 are groups trained last whose variants' rows replace the earlier groups' in the table (an
-adaptive pair rerun with a band calibrated after the first groups ran). When a group
+adaptive pair rerun with a band calibrated after the first groups ran). A plan's seed
+blocks add seeds after its own (`--first-seed`'s seeds, in groups of their own, TD3 checked
+within each block): the table pools them with the plan's seeds once a block holds every
+variant, and until then says what it holds. When a group
 finishes, its raw `metrics.csv`, `config.json` and `summary.json` are copied to
 `--results/SCALE/ENV/GROUP/` with a `timing.json` (wall time, machine), and
 `--results/table2[_SCALE].md|.json` are rewritten from every result there.
@@ -76,9 +79,43 @@ class Rerun:
 
 
 @dataclasses.dataclass(frozen=True)
+class SeedBlock:
+    """Seeds first_seed … first_seed + seeds − 1 of an env, added after its plan's seeds in
+    groups of their own (TD3 first in each; together they cover the seven variants), with
+    the plan's changes. The table pools a block's rows with the plan's seeds once the block
+    holds every variant; TD3's rows are checked within a block, where the seeds agree."""
+
+    name: str
+    first_seed: int
+    seeds: int
+    groups: tuple[tuple[str, ...], ...]
+    reason: str
+
+    def seed_range(self) -> range:
+        return range(self.first_seed, self.first_seed + self.seeds)
+
+
+@dataclasses.dataclass(frozen=True)
+class Group:
+    """One trained group of a plan: a run directory of `variants` × seeds, one program.
+    `seeds` None: the plan's (or `--seeds`), from seed 0."""
+
+    name: str
+    variants: tuple[str, ...]
+    changes: Mapping[str, Any]
+    first_seed: int = 0
+    seeds: int | None = None
+
+
+def _covers_the_seven(groups: Sequence[tuple[str, ...]]) -> bool:
+    covered = {v for group in groups for v in group}
+    return covered == set(ALL_VARIANTS) and all(g[0] == "td3" for g in groups)
+
+
+@dataclasses.dataclass(frozen=True)
 class EnvPlan:
-    """How one env of a scale is trained: preset, changes on top of it, seeds, groups, and
-    reruns that replace some of the groups' variants."""
+    """How one env of a scale is trained: preset, changes on top of it, seeds, groups,
+    reruns that replace some of the groups' variants, and seed blocks that add seeds."""
 
     env: str
     preset: str
@@ -86,30 +123,53 @@ class EnvPlan:
     changes: Mapping[str, Any] = dataclasses.field(default_factory=dict)
     groups: tuple[tuple[str, ...], ...] = (ALL_VARIANTS,)
     reruns: tuple[Rerun, ...] = ()
+    seed_blocks: tuple[SeedBlock, ...] = ()
 
     def __post_init__(self) -> None:
-        covered = {v for group in self.groups for v in group}
-        if covered != set(ALL_VARIANTS) or any(g[0] != "td3" for g in self.groups):
+        if not _covers_the_seven(self.groups):
             raise ValueError(f"{self.env}: groups must cover the seven variants, td3 first")
         for rerun in self.reruns:
             v = rerun.variants
             if len(v) < 2 or v[0] != "td3" or not set(v) <= set(ALL_VARIANTS):
                 raise ValueError(f"{self.env}: rerun {rerun.name!r} must be td3 and variants")
+        if self.reruns and self.seed_blocks:
+            # A block would train the rerun's variants without the rerun's changes.
+            raise ValueError(f"{self.env}: a plan with reruns cannot also add seed blocks")
+        taken = set(range(self.seeds))
+        for block in self.seed_blocks:
+            if not _covers_the_seven(block.groups):
+                raise ValueError(
+                    f"{self.env}: seed block {block.name!r}'s groups must cover the seven "
+                    "variants, td3 first"
+                )
+            if block.first_seed < 0 or block.seeds < 1 or taken & set(block.seed_range()):
+                raise ValueError(
+                    f"{self.env}: seed block {block.name!r} must add new seeds (seeds "
+                    f"{block.first_seed}..{block.first_seed + block.seeds - 1} overlap "
+                    f"{sorted(taken)} or are empty)"
+                )
+            taken |= set(block.seed_range())
         names = self.group_names()
         if len(set(names)) != len(names):
             raise ValueError(f"{self.env}: group names must differ: {', '.join(names)}")
 
     def group_names(self) -> list[str]:
-        """Every group's name, the reruns' last (in the order they are trained)."""
-        return [name for name, _, _ in self.trained_groups()]
+        """Every group's name, in the order they are trained."""
+        return [group.name for group in self.trained_groups()]
 
-    def trained_groups(self) -> list[tuple[str, tuple[str, ...], Mapping[str, Any]]]:
-        """(name, variants, changes) of every group in training order, the reruns last."""
+    def trained_groups(self) -> list[Group]:
+        """Every group in training order: the groups, the reruns, then the seed blocks'."""
         base = (
             ["all"] if len(self.groups) == 1 else [f"group{i + 1}" for i in range(len(self.groups))]
         )
-        trained = [(n, g, self.changes) for n, g in zip(base, self.groups)]
-        return trained + [(r.name, r.variants, {**self.changes, **r.changes}) for r in self.reruns]
+        trained = [Group(n, g, self.changes) for n, g in zip(base, self.groups)]
+        trained += [Group(r.name, r.variants, {**self.changes, **r.changes}) for r in self.reruns]
+        for block in self.seed_blocks:
+            trained += [
+                Group(f"{block.name}_group{i + 1}", g, self.changes, block.first_seed, block.seeds)
+                for i, g in enumerate(block.groups)
+            ]
+        return trained
 
 
 # Two groups of four (TD3 in both): each about half the env's wall time.
@@ -154,12 +214,28 @@ SCALES: dict[str, dict[str, EnvPlan]] = {
             # its 500 000 steps with k_e = 5 000 (at 5 000 it holds 5 and selects nothing), and
             # λ_k of the adaptive variants gets 95 updates, not 19: results/RESULTS.md and
             # results/investigations/swingup_eval_every_5000 (the table's first run).
+            # Seeds 3-5 were added in three groups (trained with `--first-seed 3`, the
+            # table's config field for field) to tell C,fix's stuck seed and the misses of
+            # S,fix and C,lin on seeds 0-2 from one 3-seed sample: results/RESULTS.md.
             EnvPlan(
                 "inverted_pendulum_swingup",
                 "quick",
                 seeds=3,
                 changes={"eval_every": 1_000},
                 groups=_SPLIT,
+                seed_blocks=(
+                    SeedBlock(
+                        "seeds3_5",
+                        first_seed=3,
+                        seeds=3,
+                        groups=(
+                            ("td3", "std3_c_fix"),
+                            ("td3", "std3_s_fix", "std3_c_lin"),
+                            ("td3", "std3_s_lin", "std3_s_adapt", "std3_c_adapt"),
+                        ),
+                        reason="added to tell a stuck seed from a 3-seed sample",
+                    ),
+                ),
             ),
             EnvPlan("inverted_double_pendulum", "quick", seeds=3, groups=_SPLIT),
             # Three groups of three, about 35 min each; the adaptive ones last, so that
@@ -304,61 +380,48 @@ def _machine_names(timings: Mapping[str, Mapping[str, Any]]) -> dict[str, str]:
     return names
 
 
-def load_env_results(env_dir: str, plan: EnvPlan) -> dict[str, Any] | None:
-    """The merged metrics rows, seeds, total steps, timings and groups of one env's results,
-    and the config of the group whose adaptive variants the table shows, or None when there
-    are none.
+def _read_group(env_dir: str, name: str) -> dict[str, Any]:
+    """One group's spec, metrics rows, TD3's rows and timing (None when not recorded)."""
+    path = os.path.join(env_dir, name)
+    group_dir = RunDir(path)
+    spec = group_dir.read_spec()
+    timing = None
+    timing_path = os.path.join(path, "timing.json")
+    if os.path.exists(timing_path):
+        with open(timing_path) as f:
+            timing = json.load(f)
+    rows = group_dir.read_metrics()
+    return {
+        "name": name,
+        "path": path,
+        "variants": spec.variant_names,
+        "seeds": spec.seeds,
+        "total_steps": spec.config.total_steps,
+        "rows": rows,
+        "td3_rows": [r for r in rows if r["variant"] == "td3"],
+        "timing": timing,
+        "config": spec.config,
+    }
 
-    Groups load in the plan's training order (others after, by name). Each variant's rows
-    come from the last group that trained it, so a rerun replaces the earlier groups' rows
-    of its variants (`replaced` says which); TD3's come from the first group.
 
-    TD3's rows must be equal in every group trained on the same machine (`_same_machine`;
-    one seed set). On another machine XLA's CPU code may round differently (groups of the
-    double pendulum trained on an Intel Xeon and on an AMD EPYC differ from the first
-    evaluation on), so there they may differ, and `td3_per_group` is set: each group's
-    variants are then compared with that group's own TD3 (`build_table`)."""
-    present = sorted(d for d in os.listdir(env_dir) if os.path.isdir(os.path.join(env_dir, d)))
-    planned = plan.group_names()
-    names = [n for n in planned if n in present] + [n for n in present if n not in planned]
-    groups: list[dict[str, Any]] = []
-    seeds: tuple[int, ...] | None = None
-    total_steps = None
+def _merge_seed_set(groups: list[dict[str, Any]], plan: EnvPlan) -> dict[str, Any]:
+    """The groups of one seed set merged: each variant's rows from the last group that
+    trained it (`replaced` says which rows a rerun replaced), TD3's from the first group.
+
+    TD3's rows must be equal in every group trained on the same machine (`_same_machine`).
+    On another machine XLA's CPU code may round differently (groups of the double pendulum
+    trained on an Intel Xeon and on an AMD EPYC differ from the first evaluation on), so
+    there they may differ, and `td3_per_group` is set: each group's variants are then
+    compared with that group's own TD3 (`env_summary_of`)."""
     td3_per_group = False
-    for name in names:
-        path = os.path.join(env_dir, name)
-        group_dir = RunDir(path)
-        spec = group_dir.read_spec()
-        if seeds is None:
-            seeds, total_steps = spec.seeds, spec.config.total_steps
-        elif spec.seeds != seeds or spec.config.total_steps != total_steps:
-            raise ValueError(f"{path}: seeds or total_steps differ from the env's other groups")
-        timing = None
-        timing_path = os.path.join(path, "timing.json")
-        if os.path.exists(timing_path):
-            with open(timing_path) as f:
-                timing = json.load(f)
-        group_rows = group_dir.read_metrics()
-        mine = [r for r in group_rows if r["variant"] == "td3"]
-        if groups and mine != groups[0]["td3_rows"]:
-            if _same_machine(groups[0]["timing"], timing):
+    for group in groups[1:]:
+        if group["td3_rows"] != groups[0]["td3_rows"]:
+            if _same_machine(groups[0]["timing"], group["timing"]):
                 raise ValueError(
-                    f"{path}: TD3's rows differ from the first group's, on the same machine "
-                    "(not one seed set)"
+                    f"{group['path']}: TD3's rows differ from the first group's of its seeds, "
+                    "on the same machine (not one seed set)"
                 )
             td3_per_group = True
-        groups.append(
-            {
-                "name": name,
-                "variants": spec.variant_names,
-                "rows": group_rows,
-                "td3_rows": mine,
-                "timing": timing,
-                "config": spec.config,
-            }
-        )
-    if not groups:
-        return None
     owner = {"td3": groups[0]["name"]}
     replaced: dict[str, dict[str, Any]] = {}
     for group in groups:
@@ -378,23 +441,99 @@ def load_env_results(env_dir: str, plan: EnvPlan) -> dict[str, Any] | None:
         group["owns"] = [v for v in group["variants"] if owner.get(v) == group["name"]]
         if "td3" not in group["owns"]:  # each group's own TD3, for `td3_per_group`
             group["owns"].insert(0, "td3")
-    rows = [r for g in groups for r in g["rows"] if owner.get(r["variant"]) == g["name"]]
-    # The table's ρ_m, ρ_M and the adaptive figure's band are those the adaptive variants
-    # shown ran with (the latest group's of them): a group trained before the band was
-    # calibrated holds an older one.
-    shown = {owner[v] for v in ADAPTIVE if v in owner}
-    config = [g for g in groups if g["name"] in shown or not shown][-1]["config"]
-    trained = {r["variant"] for r in rows}
+    by_name = {g["name"]: g for g in groups}
     return {
-        "rows": rows,
-        "variants": [v for v in ALL_VARIANTS if v in trained],
-        "seeds": seeds,
-        "total_steps": total_steps,
-        "config": config,
-        "timings": {g["name"]: g["timing"] for g in groups if g["timing"] is not None},
+        "seeds": groups[0]["seeds"],
         "groups": groups,
+        "rows": [r for g in groups for r in g["rows"] if owner.get(r["variant"]) == g["name"]],
+        "variants": [v for v in ALL_VARIANTS if v in owner],
+        "configs": {v: by_name[name]["config"] for v, name in owner.items()},
+        "owner": owner,
         "td3_per_group": td3_per_group,
         "replaced": replaced,
+    }
+
+
+def _seed_text(seeds: Sequence[int]) -> str:
+    """0-2 for a contiguous seed set, else the seeds by commas."""
+    seeds = sorted(seeds)
+    if len(seeds) > 1 and seeds == list(range(seeds[0], seeds[-1] + 1)):
+        return f"{seeds[0]}–{seeds[-1]}"
+    return ", ".join(str(s) for s in seeds)
+
+
+def load_env_results(env_dir: str, plan: EnvPlan) -> dict[str, Any] | None:
+    """The merged metrics rows, seeds, total steps, timings and groups of one env's results,
+    and the config of the group whose adaptive variants the table shows, or None when there
+    are none.
+
+    Groups load in the plan's training order (others after, by name) and are merged per
+    seed set (`_merge_seed_set`: reruns, TD3's check). Seed sets must not overlap, and all
+    groups share one budget. The first seed set is the table's; a later one (a plan's
+    `SeedBlock`) is pooled with it once it holds the same variants, each trained with the
+    same config as in the first (else it is refused); until then it is `pending`. Seed sets
+    can be pooled only where TD3 agrees within each (no `td3_per_group`)."""
+    present = sorted(d for d in os.listdir(env_dir) if os.path.isdir(os.path.join(env_dir, d)))
+    planned = plan.group_names()
+    names = [n for n in planned if n in present] + [n for n in present if n not in planned]
+    if not names:
+        return None
+    groups = [_read_group(env_dir, name) for name in names]
+    total_steps = groups[0]["total_steps"]
+    by_seeds: dict[tuple[int, ...], list[dict[str, Any]]] = {}
+    for group in groups:
+        if group["total_steps"] != total_steps:
+            raise ValueError(f"{group['path']}: total_steps differ from the env's other groups")
+        clash = [s for s in by_seeds if s != group["seeds"] and set(s) & set(group["seeds"])]
+        if clash:
+            raise ValueError(
+                f"{group['path']}: its seeds {list(group['seeds'])} overlap another group's "
+                f"{list(clash[0])} without being the same seed set"
+            )
+        by_seeds.setdefault(group["seeds"], []).append(group)
+    first, *more = [_merge_seed_set(gs, plan) for gs in by_seeds.values()]
+    pooled, pending = [first], []
+    for seed_set in more:
+        (pooled if seed_set["variants"] == first["variants"] else pending).append(seed_set)
+    for seed_set in pooled[1:]:
+        for v in first["variants"]:
+            if seed_set["configs"][v] != first["configs"][v]:
+                raise ValueError(
+                    f"{os.path.join(env_dir, seed_set['owner'][v])}: {v} was trained with "
+                    f"another config than in {first['owner'][v]}; seeds pool only at one config"
+                )
+    if len(pooled) > 1 and any(s["td3_per_group"] for s in pooled):
+        raise ValueError(
+            f"{env_dir}: seed sets pool only where TD3's rows agree within each; "
+            "groups trained on different machines hold them"
+        )
+    shown = {first["owner"][v] for v in ADAPTIVE if v in first["owner"]}
+    config = [g for g in first["groups"] if g["name"] in shown or not shown][-1]["config"]
+    pooled_groups = [g for s in pooled for g in s["groups"]]
+    return {
+        "rows": [r for s in pooled for r in s["rows"]],
+        "variants": first["variants"],
+        "seeds": tuple(sorted(seed for s in pooled for seed in s["seeds"])),
+        "total_steps": total_steps,
+        # The table's ρ_m, ρ_M and the adaptive figure's band are those the adaptive
+        # variants shown ran with (the latest group's of them): a group trained before the
+        # band was calibrated holds an older one.
+        "config": config,
+        "timings": {g["name"]: g["timing"] for g in pooled_groups if g["timing"] is not None},
+        "groups": pooled_groups,
+        "td3_per_group": first["td3_per_group"],
+        "replaced": {k: v for s in pooled for k, v in s["replaced"].items()},
+        "seed_sets": [
+            {"seeds": list(s["seeds"]), "groups": [g["name"] for g in s["groups"]]} for s in pooled
+        ],
+        "pending": [
+            {
+                "seeds": list(s["seeds"]),
+                "groups": [g["name"] for g in s["groups"]],
+                "variants": s["variants"],
+            }
+            for s in pending
+        ],
     }
 
 
@@ -458,6 +597,10 @@ def build_table(results: Mapping[str, Mapping[str, Any]], scale: str) -> tuple[s
         }
         if loaded["replaced"]:
             report["envs"][env]["replaced"] = loaded["replaced"]
+        if len(loaded["seed_sets"]) > 1:
+            report["envs"][env]["seed_sets"] = loaded["seed_sets"]
+        if loaded["pending"]:
+            report["envs"][env]["pending"] = loaded["pending"]
         if loaded["td3_per_group"]:
             report["envs"][env]["td3_by_group"] = env_summary["td3_by_group"]
             report["envs"][env]["machines"] = _machine_names(loaded["timings"])
@@ -501,6 +644,7 @@ def _markdown(report: dict[str, Any], complete: Mapping[str, Any]) -> str:
                     text += f" *(paper {paper[v][0]:+.2f} ± {paper[v][1]:.2f})*"
                 row.append(text)
             mark = (" †" if "td3_by_group" in entry else "") + (" ‡" if "replaced" in entry else "")
+            mark += " §" if "seed_sets" in entry or "pending" in entry else ""
             lines.append(f"| {env}{mark} | " + " | ".join(row) + " |")
         lines.append("")
     for env, entry in report["envs"].items():
@@ -519,6 +663,23 @@ def _markdown(report: dict[str, Any], complete: Mapping[str, Any]) -> str:
                 f"‡ {env}: {', '.join(replaced['variants'])} are group {name}'s{why}; they",
                 f"replace the rows of group {', '.join(replaced['groups'])}, whose raw results",
                 f"stay under `results/{report['scale']}/{env}/`.",
+                "",
+            ]
+        if "seed_sets" in entry:
+            sets = "; ".join(
+                f"seeds {_seed_text(s['seeds'])} from {', '.join(s['groups'])}"
+                for s in entry["seed_sets"]
+            )
+            lines += [
+                f"§ {env}: pooled over {sets}. TD3's rows are checked equal within each seed",
+                "set; every variant ran with one config in all of them.",
+                "",
+            ]
+        for block in entry.get("pending", []):
+            lines += [
+                f"§ {env}: seeds {_seed_text(block['seeds'])} ({', '.join(block['groups'])}) "
+                f"hold only {', '.join(block['variants'])} so far; they join the table",
+                "when they hold every variant of its seeds.",
                 "",
             ]
     counts, paper_counts = report["best_counts"], report["paper_best_counts"]
@@ -623,7 +784,19 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     if args.groups is not None:
         valid = sorted({g for plan in args.plans for g in plan.group_names()})
         args.groups = _common.choose_names(parser, args.groups, valid, "--groups")
+        added = [g.name for p in args.plans for g in p.trained_groups() if g.seeds]
+        if args.seeds is not None and set(args.groups) & set(added):
+            parser.error(
+                f"--seeds sets the plan's seeds from 0; seed-block groups "
+                f"({', '.join(sorted(set(args.groups) & set(added)))}) have seeds of their own"
+            )
     return args
+
+
+def trained_groups(plan: EnvPlan, args: argparse.Namespace) -> list[Group]:
+    """The plan's groups that `args` trains: with `--seeds`, the plan's seed blocks are left
+    out (their seeds could overlap the ones asked for)."""
+    return [g for g in plan.trained_groups() if args.seeds is None or g.seeds is None]
 
 
 def main(argv: Sequence[str] | None = None) -> None:
@@ -637,19 +810,21 @@ def main(argv: Sequence[str] | None = None) -> None:
     # Every group's config is built (and so checked) before anything trains.
     jobs = []
     for plan in args.plans:
-        seeds = args.seeds or plan.seeds
-        for name, variants, changes in plan.trained_groups():
-            if args.groups is not None and name not in args.groups:
+        for group in trained_groups(plan, args):
+            if args.groups is not None and group.name not in args.groups:
                 continue
             try:
-                config = group_config(plan, args, variants, changes)
+                config = group_config(plan, args, group.variants, group.changes)
             except ConfigError as err:
                 sys.exit(f"error: {plan.env}: {err}")
-            work = os.path.join(args.work, args.scale, plan.env, name)
-            dest = os.path.join(args.results, args.scale, plan.env, name)
-            jobs.append((plan, name, variants, seeds, config, work, dest))
-    for plan, name, variants, seeds, config, work, dest in jobs:
-        print(f"== {plan.env} / {name}: {','.join(variants)} × {seeds} seeds", flush=True)
+            work = os.path.join(args.work, args.scale, plan.env, group.name)
+            dest = os.path.join(args.results, args.scale, plan.env, group.name)
+            jobs.append((plan, group, config, work, dest))
+    for plan, group, config, work, dest in jobs:
+        name, variants = group.name, group.variants
+        seeds = group.seeds or args.seeds or plan.seeds
+        seed_text = _seed_text(range(group.first_seed, group.first_seed + seeds))
+        print(f"== {plan.env} / {name}: {','.join(variants)} × seeds {seed_text}", flush=True)
         wall_s = _pieces.run_piece(
             config,
             variants,
@@ -659,6 +834,7 @@ def main(argv: Sequence[str] | None = None) -> None:
             command,
             resume=args.resume,
             overwrite=args.overwrite,
+            first_seed=group.first_seed,
         )
         tables = write_table(args.results, args.scale)
         print(f"{plan.env} / {name}: {wall_s / 60:.1f} min; wrote {dest} and {tables[0]}")
@@ -666,7 +842,7 @@ def main(argv: Sequence[str] | None = None) -> None:
             _pieces.git_commit(
                 [dest, *tables],
                 f"results: Table 2 at --scale {args.scale}, {plan.env} / {name} "
-                f"({','.join(variants)} × {seeds} seeds, {config.total_steps} steps, "
+                f"({','.join(variants)} × seeds {seed_text}, {config.total_steps} steps, "
                 f"{wall_s / 60:.1f} min)",
             )
 

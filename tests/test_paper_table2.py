@@ -152,7 +152,7 @@ def test_tiny_paper_scale_run_writes_the_table_from_raw_metrics(tmp_path, monkey
     header, first = lines[0].split(","), lines[1].split(",")
     first[header.index("eval_return")] = "0.0"
     pathlib.Path(path).write_text("\n".join([lines[0], ",".join(first), *lines[2:]]) + "\n")
-    with pytest.raises(ValueError, match="TD3's rows differ from the first group's, on the same"):
+    with pytest.raises(ValueError, match="differ from the first group's of its seeds, on the same"):
         t2.load_results(results, "paper")
     # Trained on another machine (where XLA's CPU code may round differently), group 2 may
     # differ; its variants are then compared with its own TD3.
@@ -258,10 +258,10 @@ def test_rerun_groups_are_checked_and_can_be_chosen(monkeypatch):
     monkeypatch.setitem(t2.SCALES["cpu"], "pendulum", plan)
     args = t2.parse_args(["--envs", "pendulum", "--groups", "adaptive"])
     assert args.groups == ["adaptive"]
-    ((_, variants, changes),) = [g for g in args.plans[0].trained_groups() if g[0] == "adaptive"]
-    assert variants == ("td3", *t2.ADAPTIVE)
-    assert (changes["rho_min"], changes["rho_max"]) == (0.09, 0.1)
-    assert changes["total_steps"] == 50_000
+    (group,) = [g for g in args.plans[0].trained_groups() if g.name == "adaptive"]
+    assert group.variants == ("td3", *t2.ADAPTIVE)
+    assert (group.changes["rho_min"], group.changes["rho_max"]) == (0.09, 0.1)
+    assert group.changes["total_steps"] == 50_000
 
 
 def test_the_cpu_pendulum_plan_is_the_papers_budget_with_the_band_calibrated_there():
@@ -270,8 +270,9 @@ def test_the_cpu_pendulum_plan_is_the_papers_budget_with_the_band_calibrated_the
     assert (plan.seeds, plan.changes["total_steps"]) == (5, 100_000)
     # sec. 5.2 on TD3's ρ̃ 0.117 at 100 000 steps: ρ_M = ½ · 0.117, ρ_m = 0.9 ρ_M
     assert (plan.changes["rho_min"], plan.changes["rho_max"]) == (0.053, 0.059)
-    _, variants, changes = plan.trained_groups()[1]
-    config = t2.group_config(plan, t2.parse_args(["--envs", "pendulum"]), variants, changes)
+    group = plan.trained_groups()[1]
+    args = t2.parse_args(["--envs", "pendulum"])
+    config = t2.group_config(plan, args, group.variants, group.changes)
     assert (config.rho_min, config.rho_max, config.total_steps) == (0.053, 0.059, 100_000)
 
 
@@ -299,3 +300,104 @@ def test_groups_count_as_one_machine_only_when_the_cpu_identity_says_so():
     assert names["group1"].startswith("AMD EPYC, cpu_id not recorded")
     assert "AuthenticAMD 25/17/1, sse4_2 avx avx2 fma avx512f avx512bw" in names["group2"]
     assert t2._machine_names({"a": {"machine": {"processor": "X"}}}) == {"a": "X"}
+
+
+def _block_plan(**changes) -> t2.EnvPlan:
+    block = t2.SeedBlock("more", first_seed=1, seeds=1, groups=t2._SPLIT, reason="more seeds")
+    return t2.EnvPlan("pendulum", "paper", seeds=1, seed_blocks=(block,), **changes)
+
+
+def test_seed_blocks_are_checked_and_named_after_the_plans_groups():
+    plan = _block_plan()
+    assert plan.group_names() == ["all", "more_group1", "more_group2"]
+    groups = plan.trained_groups()
+    assert [(g.first_seed, g.seeds) for g in groups] == [(0, None), (1, 1), (1, 1)]
+    assert groups[2].variants == t2._SPLIT[1]
+    overlap = t2.SeedBlock("again", 0, 2, (t2.ALL_VARIANTS,), "")
+    with pytest.raises(ValueError, match="must add new seeds"):
+        t2.EnvPlan("pendulum", "paper", seeds=1, seed_blocks=(overlap,))
+    short = t2.SeedBlock("short", 1, 1, (("td3", "std3_c_lin"),), "")
+    with pytest.raises(ValueError, match="cover the seven"):
+        t2.EnvPlan("pendulum", "paper", seeds=1, seed_blocks=(short,))
+    rerun = t2.Rerun("adaptive", ("td3", "std3_c_adapt"), {}, "")
+    with pytest.raises(ValueError, match="reruns cannot also add seed blocks"):
+        _block_plan(reruns=(rerun,))
+    # The swing-up's seeds 3-5 are such a block, after the table's seeds 0-2.
+    swingup = t2.SCALES["cpu"]["inverted_pendulum_swingup"]
+    (block,) = swingup.seed_blocks
+    assert (swingup.seeds, list(block.seed_range())) == (3, [3, 4, 5])
+
+
+def test_with_seeds_given_seed_blocks_are_left_out(monkeypatch):
+    monkeypatch.setitem(t2.SCALES["paper"], "pendulum", _block_plan())
+    args = t2.parse_args(["--scale", "paper", "--envs", "pendulum", "--seeds", "2"])
+    assert [g.name for g in t2.trained_groups(args.plans[0], args)] == ["all"]
+    with pytest.raises(SystemExit):
+        t2.parse_args(["--scale", "paper", "--envs", "pendulum", "--seeds", "2",
+                       "--groups", "more_group1"])  # fmt: skip
+
+
+def test_a_seed_block_pools_into_the_table_once_it_holds_every_variant(tmp_path, monkeypatch):
+    monkeypatch.setitem(t2.SCALES["paper"], "pendulum", _block_plan())
+    work, results = str(tmp_path / "work"), str(tmp_path / "results")
+    args = ["--scale", "paper", "--envs", "pendulum", "--total-steps", "400", *TINY]
+    args += ["--work", work, "--results", results]
+    env_dir = os.path.join(results, "paper", "pendulum")
+    table = os.path.join(results, "table2_paper.json")
+
+    t2.main([*args, "--groups", "all,more_group1"])
+    # Seed 1 holds four of the seven variants: the table stays seed 0's and says why.
+    entry = json.loads(_read(table))["envs"]["pendulum"]
+    assert entry["seeds"] == [0] and "seed_sets" not in entry
+    assert entry["pending"] == [
+        {"seeds": [1], "groups": ["more_group1"], "variants": list(t2._SPLIT[0])}
+    ]
+    assert "§ pendulum: seeds 1 (more_group1) hold only td3, std3_s_fix" in _read(
+        os.path.join(results, "table2_paper.md")
+    )
+    seed0 = read_metrics(os.path.join(env_dir, "all", "metrics.csv"))
+    block1 = read_metrics(os.path.join(env_dir, "more_group1", "metrics.csv"))
+    assert {r["seed"] for r in seed0} == {0} and {r["seed"] for r in block1} == {1}
+
+    t2.main([*args, "--groups", "more_group2"])
+    entry = json.loads(_read(table))["envs"]["pendulum"]
+    assert entry["seeds"] == [0, 1] and "pending" not in entry
+    assert entry["seed_sets"] == [
+        {"seeds": [0], "groups": ["all"]},
+        {"seeds": [1], "groups": ["more_group1", "more_group2"]},
+    ]
+    assert set(entry["timings"]) == {"all", "more_group1", "more_group2"}
+    # The cells recompute from the committed rows of both seed sets, pooled.
+    block2 = read_metrics(os.path.join(env_dir, "more_group2", "metrics.csv"))
+    assert [r for r in block2 if r["variant"] == "td3"] == [
+        r for r in block1 if r["variant"] == "td3"
+    ]
+    rows = seed0 + block1 + [r for r in block2 if r["variant"] != "td3"]
+    recomputed = summary.summarize(rows, t2.ALL_VARIANTS, [0, 1], 400, 5, 0.2)
+    for v in t2.ALL_VARIANTS:
+        s = recomputed["variants"][v]
+        assert entry["relative"]["performance"][v][0] == pytest.approx(
+            s["reward_per_step_change_pct"]
+        )
+        assert entry["relative"]["roughness"][v][1] == pytest.approx(s["roughness_std_pct"])
+    assert "§ pendulum: pooled over seeds 0 from all; seeds 1 from more_group1, more_group2" in (
+        _read(os.path.join(results, "table2_paper.md"))
+    )
+
+    # A variant trained with another config in the added seeds is refused, ...
+    config_path = os.path.join(env_dir, "more_group2", "config.json")
+    original = _read(config_path)
+    changed = json.loads(original)
+    changed["config"]["tau"] = 0.5
+    pathlib.Path(config_path).write_text(json.dumps(changed))
+    with pytest.raises(ValueError, match="another config than in all"):
+        t2.load_results(results, "paper")
+    pathlib.Path(config_path).write_text(original)
+    # ... and so is a TD3 of the added seeds that differs between their groups (same machine).
+    path = os.path.join(env_dir, "more_group2", "metrics.csv")
+    lines = _read(path).splitlines()
+    header, first = lines[0].split(","), lines[1].split(",")
+    first[header.index("eval_return")] = "0.0"
+    pathlib.Path(path).write_text("\n".join([lines[0], ",".join(first), *lines[2:]]) + "\n")
+    with pytest.raises(ValueError, match="differ from the first group's of its seeds"):
+        t2.load_results(results, "paper")
