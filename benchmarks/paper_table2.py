@@ -510,6 +510,7 @@ def load_env_results(env_dir: str, plan: EnvPlan) -> dict[str, Any] | None:
     shown = {first["owner"][v] for v in ADAPTIVE if v in first["owner"]}
     config = [g for g in first["groups"] if g["name"] in shown or not shown][-1]["config"]
     pooled_groups = [g for s in pooled for g in s["groups"]]
+    reasons = {tuple(b.seed_range()): b.reason for b in plan.seed_blocks}
     return {
         "rows": [r for s in pooled for r in s["rows"]],
         "variants": first["variants"],
@@ -524,7 +525,12 @@ def load_env_results(env_dir: str, plan: EnvPlan) -> dict[str, Any] | None:
         "td3_per_group": first["td3_per_group"],
         "replaced": {k: v for s in pooled for k, v in s["replaced"].items()},
         "seed_sets": [
-            {"seeds": list(s["seeds"]), "groups": [g["name"] for g in s["groups"]]} for s in pooled
+            {
+                "seeds": list(s["seeds"]),
+                "groups": [g["name"] for g in s["groups"]],
+                "reason": reasons.get(tuple(s["seeds"]), ""),
+            }
+            for s in pooled
         ],
         "pending": [
             {
@@ -668,6 +674,7 @@ def _markdown(report: dict[str, Any], complete: Mapping[str, Any]) -> str:
         if "seed_sets" in entry:
             sets = "; ".join(
                 f"seeds {_seed_text(s['seeds'])} from {', '.join(s['groups'])}"
+                + (f" ({s['reason']})" if s["reason"] else "")
                 for s in entry["seed_sets"]
             )
             lines += [

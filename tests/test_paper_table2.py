@@ -363,8 +363,8 @@ def test_a_seed_block_pools_into_the_table_once_it_holds_every_variant(tmp_path,
     entry = json.loads(_read(table))["envs"]["pendulum"]
     assert entry["seeds"] == [0, 1] and "pending" not in entry
     assert entry["seed_sets"] == [
-        {"seeds": [0], "groups": ["all"]},
-        {"seeds": [1], "groups": ["more_group1", "more_group2"]},
+        {"seeds": [0], "groups": ["all"], "reason": ""},
+        {"seeds": [1], "groups": ["more_group1", "more_group2"], "reason": "more seeds"},
     ]
     assert set(entry["timings"]) == {"all", "more_group1", "more_group2"}
     # The cells recompute from the committed rows of both seed sets, pooled.
@@ -380,7 +380,7 @@ def test_a_seed_block_pools_into_the_table_once_it_holds_every_variant(tmp_path,
             s["reward_per_step_change_pct"]
         )
         assert entry["relative"]["roughness"][v][1] == pytest.approx(s["roughness_std_pct"])
-    assert "§ pendulum: pooled over seeds 0 from all; seeds 1 from more_group1, more_group2" in (
+    assert "pooled over seeds 0 from all; seeds 1 from more_group1, more_group2 (more seeds)" in (
         _read(os.path.join(results, "table2_paper.md"))
     )
 
