@@ -401,3 +401,14 @@ def test_a_seed_block_pools_into_the_table_once_it_holds_every_variant(tmp_path,
     pathlib.Path(path).write_text("\n".join([lines[0], ",".join(first), *lines[2:]]) + "\n")
     with pytest.raises(ValueError, match="differ from the first group's of its seeds"):
         t2.load_results(results, "paper")
+
+
+def test_the_committed_table_recomputes_from_the_committed_metrics():
+    """results/table2.md and .json are what `--table-only` makes of results/cpu/ now."""
+    results = pathlib.Path(__file__).resolve().parents[1] / "results"
+    markdown, report = t2.build_table(t2.load_results(str(results), "cpu"), "cpu")
+    assert markdown == _read(results / "table2.md")
+    assert json.loads(json.dumps(report)) == json.loads(_read(results / "table2.json"))
+    swingup = report["envs"]["inverted_pendulum_swingup"]
+    assert swingup["seeds"] == [0, 1, 2, 3, 4, 5] and "pending" not in swingup
+    assert [s["seeds"] for s in swingup["seed_sets"]] == [[0, 1, 2], [3, 4, 5]]
