@@ -82,6 +82,15 @@ def _read(path):
     return pathlib.Path(path).read_text()
 
 
+def _spoil_first_row(path):
+    """Set the eval return of a metrics.csv's first row (TD3's, seed 0's first) to 0."""
+    lines = _read(path).splitlines()
+    header, first = lines[0].split(","), lines[1].split(",")
+    assert first[header.index("variant")] == "td3"
+    first[header.index("eval_return")] = "0.0"
+    pathlib.Path(path).write_text("\n".join([lines[0], ",".join(first), *lines[2:]]) + "\n")
+
+
 TINY = [
     "--set", "warmup_steps=200", "--set", "eval_every=100", "--set", "eval_episodes=1",
     "--set", "batch_size=16", "--set", "buffer_size=400",
@@ -148,10 +157,7 @@ def test_tiny_paper_scale_run_writes_the_table_from_raw_metrics(tmp_path, monkey
     assert list(t2.load_results(results, "paper")) == ["pendulum"]
     # TD3 rows that differ between groups (not one seed set) are refused.
     path = os.path.join(env_dir, "group2", "metrics.csv")
-    lines = _read(path).splitlines()
-    header, first = lines[0].split(","), lines[1].split(",")
-    first[header.index("eval_return")] = "0.0"
-    pathlib.Path(path).write_text("\n".join([lines[0], ",".join(first), *lines[2:]]) + "\n")
+    _spoil_first_row(path)
     with pytest.raises(ValueError, match="differ from the first group's of its seeds, on the same"):
         t2.load_results(results, "paper")
     # Trained on another machine (where XLA's CPU code may round differently), group 2 may
@@ -395,10 +401,7 @@ def test_a_seed_block_pools_into_the_table_once_it_holds_every_variant(tmp_path,
     pathlib.Path(config_path).write_text(original)
     # ... and so is a TD3 of the added seeds that differs between their groups (same machine).
     path = os.path.join(env_dir, "more_group2", "metrics.csv")
-    lines = _read(path).splitlines()
-    header, first = lines[0].split(","), lines[1].split(",")
-    first[header.index("eval_return")] = "0.0"
-    pathlib.Path(path).write_text("\n".join([lines[0], ",".join(first), *lines[2:]]) + "\n")
+    _spoil_first_row(path)
     with pytest.raises(ValueError, match="differ from the first group's of its seeds"):
         t2.load_results(results, "paper")
 
