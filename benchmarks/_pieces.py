@@ -161,9 +161,19 @@ def record_partial(work: str, wall_s: float) -> None:
         )
 
 
+def training_machine(work: str) -> dict[str, Any]:
+    """The machine as the training process saw it (its devices, its load when it finished),
+    from the piece's `summary.json`; this process's `machine_info` for a summary without one.
+    A piece collected by hand, from a plain `python`, would otherwise record that process's
+    JAX devices (one on a CPU), not the training's."""
+    with open(os.path.join(work, "summary.json")) as f:
+        machine = json.load(f).get("machine")
+    return machine if machine else machine_info()
+
+
 def collect(work: str, dest: str, wall_s: float, command: str) -> None:
     """Copy a finished piece's raw files to `dest` with its timing (added to the previous
-    sessions' wall time when the piece was resumed)."""
+    sessions' wall time when the piece was resumed) and the machine it trained on."""
     os.makedirs(dest, exist_ok=True)
     previous = previous_wall_s(work)
     for name in RAW_FILES:
@@ -172,7 +182,7 @@ def collect(work: str, dest: str, wall_s: float, command: str) -> None:
         "wall_s": round(previous + wall_s, 1),
         "finished": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
         "command": command,
-        "machine": machine_info(),
+        "machine": training_machine(work),
     }
     write_atomic(os.path.join(dest, "timing.json"), json.dumps(timing, indent=2) + "\n")
 
