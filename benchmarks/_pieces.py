@@ -166,8 +166,7 @@ def training_machine(work: str) -> dict[str, Any]:
     from the piece's `summary.json`; this process's `machine_info` for a summary without one.
     A piece collected by hand, from a plain `python`, would otherwise record that process's
     JAX devices (one on a CPU), not the training's."""
-    with open(os.path.join(work, "summary.json")) as f:
-        machine = json.load(f).get("machine")
+    machine = RunDir(work).read_summary().get("machine")
     return machine if machine else machine_info()
 
 
