@@ -13,9 +13,12 @@ import subprocess
 import sys
 import time
 
+import jax
 import numpy as np
 import pytest
 
+import envs
+import std3_jax
 from benchmarks._common import subprocess_env
 
 TINY = [
@@ -102,6 +105,7 @@ print("devices", len(jax.devices()))
 policy = jax.jit(std3_jax.load_policy({finished_run!r}, variant="std3_c_adapt", seed=1))
 env = envs.make("pendulum")
 state = env.reset(jax.random.PRNGKey(0))
+print("first action", repr(float(policy(state.obs)[0])))
 for _ in range(5):
     action = policy(state.obs)
     assert action.shape == (1,) and abs(float(action[0])) <= 2.0
@@ -111,6 +115,10 @@ print("stepped", float(state.reward))
     result = _python(code, cache, devices=devices)
     assert result.returncode == 0, result.stderr
     assert "stepped" in result.stdout
+    # The same policy, opened here on this process's 2 devices, acts the same to the bit.
+    policy = jax.jit(std3_jax.load_policy(finished_run, variant="std3_c_adapt", seed=1))
+    here = float(policy(envs.make("pendulum").reset(jax.random.PRNGKey(0)).obs)[0])
+    assert f"first action {here!r}" in result.stdout, (here, result.stdout)
 
 
 def test_a_swept_cli_run_opens_by_label_in_a_plain_python_process(cache, tmp_path):
