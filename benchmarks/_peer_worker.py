@@ -2,6 +2,7 @@
 peers.py); prints one JSON line. Imports nothing from std3-jax.
 
     benchmarks/.venv-peers/bin/python benchmarks/_peer_worker.py rejax --seeds 4
+    benchmarks/.venv-peers/bin/python benchmarks/_peer_worker.py sb3 --torch-threads 2
 
 The setup of `benchmarks/peers.py`: 400×300 networks, batch 100, buffer 2e5, 1 000 random
 warm-up steps inside `--total-steps`, γ = 0.98, τ = 0.005, Gaussian exploration σ = 0.1 and
@@ -77,7 +78,7 @@ def rejax_run(seeds: int, total_steps: int) -> dict:
     }
 
 
-def sb3_like_run(library: str, total_steps: int) -> dict:
+def sb3_like_run(library: str, total_steps: int, torch_threads: int) -> dict:
     import gymnasium as gym
     import numpy as np
     from stable_baselines3.common.callbacks import BaseCallback
@@ -90,9 +91,9 @@ def sb3_like_run(library: str, total_steps: int) -> dict:
         import torch
         from stable_baselines3 import TD3
 
-        # One thread, as one std3-jax run uses one core: torch's default of one thread per
-        # core fights over the cores at these small matrix sizes.
-        torch.set_num_threads(1)
+        # One thread by default (peers.py --sb3-threads): at these matrix sizes torch's own
+        # default, a thread per core, trains no faster on the project's 2-core boxes.
+        torch.set_num_threads(torch_threads)
 
     class Clock(BaseCallback):
         steady_start = None
@@ -140,13 +141,20 @@ def main() -> None:
     parser.add_argument("peer", choices=("rejax", "sbx", "sb3"))
     parser.add_argument("--seeds", type=int, default=1)
     parser.add_argument("--total-steps", type=int, default=21_000)
+    parser.add_argument(
+        "--torch-threads", type=int, default=1, help="sb3: torch's intra-op threads"
+    )
     args = parser.parse_args()
+    if args.torch_threads < 1:
+        parser.error(f"--torch-threads must be >= 1, got {args.torch_threads}")
     if args.peer == "rejax":
         result = rejax_run(args.seeds, args.total_steps)
     else:
         if args.seeds != 1:
             parser.error(f"{args.peer} trains one seed per process")
-        result = sb3_like_run(args.peer, args.total_steps)
+        result = sb3_like_run(args.peer, args.total_steps, args.torch_threads)
+        if args.peer == "sb3":
+            result["torch_threads"] = args.torch_threads
     result = {k: round(v, 2) if isinstance(v, float) else v for k, v in result.items()}
     print(json.dumps({"peer": args.peer, "seeds": args.seeds, **result}), flush=True)
 

@@ -14,13 +14,17 @@ run that does not learn; then our ratio to each peer in each of the three (`wall
 rejax. Reports from before 2026-12-21 have no `process_wall_s`.
 
     python -m benchmarks.peers [--seeds 1,2,4,8] [--repeats 1] [--scaling-repeats 1]
-        [--out benchmarks/results_peers.json]
+        [--sb3-threads 1] [--out benchmarks/results_peers.json]
     python -m benchmarks.peers --pool A.json B.json ...
 
 `--pool` measures nothing: it reads earlier reports and takes every repeat of every report
 that has all five 1-seed rows as one pass, then gives each pass's paired ratios and their
 medians over all passes, with STD3_C,fix's steady rate relative to TD3's in the same pass.
 It refuses reports measured on different machines (`machine_info`'s CPU and core count).
+
+SB3 trains with one torch thread by default. `--sb3-threads 1,2` adds a row of SB3 at
+torch's own default on a 2-core box (a thread per core), named "sb3 2 threads", measured
+in turn with the others and paired with ours as every peer is.
 
 `--repeats N` runs the five 1-seed rows N times in turn (rejax, sbx, SB3, ours, ours, then
 again), so that a drift of a shared machine hits every row alike; the ratios are then the
@@ -94,12 +98,23 @@ def ensure_peers_venv(jax_extra: str | None = None) -> None:
         subprocess.run([*pip, f"jax[{jax_extra}]=={version}"], check=True)
 
 
-def peer(name: str, seeds: int, total_steps: int) -> dict[str, Any]:
+def sb3_row(torch_threads: int) -> str:
+    """The name of SB3's row with `torch_threads` intra-op threads: "sb3" for one, the
+    row every earlier report has."""
+    return "sb3" if torch_threads == 1 else f"sb3 {torch_threads} threads"
+
+
+def peer(
+    name: str, seeds: int, total_steps: int, *, torch_threads: int | None = None
+) -> dict[str, Any]:
     """One peer run in a fresh process of the peers' venv: the worker's row (`wall_s` from
     its agent's creation to the end of training) and `process_wall_s`, the whole process
     (interpreter start and imports included), timed from here as ours is. The worker's
-    temporary files (SB3's logger makes a folder per run) go to a folder removed after it."""
+    temporary files (SB3's logger makes a folder per run) go to a folder removed after it.
+    `torch_threads` (SB3 only) names the row `sb3_row(torch_threads)`."""
     command = [PEERS_PYTHON, PEER_WORKER, name, "--seeds", str(seeds)]
+    if torch_threads is not None:
+        command += ["--torch-threads", str(torch_threads)]
     with tempfile.TemporaryDirectory(prefix="std3_jax_peer_") as tmp:
         env = _common.subprocess_env(TMPDIR=tmp)
         start = time.perf_counter()
@@ -110,6 +125,8 @@ def peer(name: str, seeds: int, total_steps: int) -> dict[str, Any]:
     if result.returncode != 0:
         raise RuntimeError(f"{name} failed:\n{result.stderr[-3000:]}")
     row = json.loads(result.stdout.strip().splitlines()[-1])
+    if torch_threads is not None:
+        row["peer"] = sb3_row(torch_threads)
     return {**row, "process_wall_s": round(process_wall_s, 1)}
 
 
@@ -155,14 +172,17 @@ def summarize(pairs: list[dict[str, float]]) -> dict[str, Any]:
 
 
 def ratios(rows: list[dict[str, Any]], repeats: int) -> dict[str, dict[str, Any]]:
-    """Our td3 over each peer, per repeat and the median over the repeats: steady
-    env-steps/s (ours / theirs) and wall time (theirs / ours), so > 1 means ours is faster."""
+    """Our td3 over each peer's row (SB3's at each thread count), per repeat and the median
+    over the repeats: steady env-steps/s (ours / theirs) and wall time (theirs / ours), so
+    > 1 means ours is faster."""
     by = {(r["peer"], r.get("repeat", 0)): r for r in rows}
+    ours_rows = set(map(our_row, OUR_VARIANTS))
+    names = [n for n in dict.fromkeys(r["peer"] for r in rows) if n not in ours_rows]
     return {
         f"{OURS_TD3} / {name}": summarize(
             [paired(by[(OURS_TD3, k)], by[(name, k)]) for k in range(repeats)]
         )
-        for name in PEERS
+        for name in names
     }
 
 
@@ -246,6 +266,12 @@ def main() -> None:
         help="also install jax[EXTRA] in the peers' venv, e.g. cuda12 on an NVIDIA GPU",
     )
     parser.add_argument(
+        "--sb3-threads",
+        default="1",
+        metavar="N[,N...]",
+        help="SB3's torch threads: a row per count, in turn (1: the row `sb3`)",
+    )
+    parser.add_argument(
         "--pool", nargs="+", metavar="REPORT", help="pool earlier reports; measure nothing"
     )
     args = parser.parse_args()
@@ -257,6 +283,7 @@ def main() -> None:
             parser.error(f"--pool: {err}")
         return
     seed_counts = _common.choose_counts(parser, args.seeds, "--seeds")
+    sb3_threads = _common.choose_counts(parser, args.sb3_threads, "--sb3-threads")
     if args.repeats < 1:
         parser.error(f"--repeats must be >= 1, got {args.repeats}")
     if args.scaling_repeats < 1:
@@ -269,6 +296,7 @@ def main() -> None:
     report: dict[str, Any] = {
         "benchmark": "peers",
         "total_steps": steps,
+        "sb3_torch_threads": sb3_threads,
         "machine": machine_info(),
         "rows": [],
         "ratios_ours_over_peer": {},
@@ -285,7 +313,12 @@ def main() -> None:
 
     for repeat in range(args.repeats):
         for name in PEERS:
-            add("rows", {**peer(name, 1, steps), "repeat": repeat})
+            if name != "sb3":
+                add("rows", {**peer(name, 1, steps), "repeat": repeat})
+                continue
+            for threads in sb3_threads:
+                row = peer(name, 1, steps, torch_threads=threads)
+                add("rows", {**row, "repeat": repeat})
         for variant in OUR_VARIANTS:
             add("rows", {**ours(variant, 1, steps), "repeat": repeat})
     report["ratios_ours_over_peer"] = ratios(report["rows"], args.repeats)

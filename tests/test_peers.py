@@ -21,7 +21,7 @@ def test_an_interrupted_run_keeps_its_rows(monkeypatch, tmp_path):
     monkeypatch.setattr(sys, "argv", ["peers", "--seeds", "1,2,4", "--out", str(out)])
     monkeypatch.setattr(peers, "ensure_peers_venv", lambda extra: None)
 
-    def fake_peer(name: str, seeds: int, total_steps: int) -> dict:
+    def fake_peer(name: str, seeds: int, total_steps: int, **_: int) -> dict:
         if seeds == 4:
             raise KeyboardInterrupt  # the user stops it during the 4-seed rows
         return _row(name, seeds)
@@ -48,7 +48,7 @@ def test_a_finished_run_is_marked_complete(monkeypatch, tmp_path):
     out = tmp_path / "peers.json"
     monkeypatch.setattr(sys, "argv", ["peers", "--seeds", "1,2", "--out", str(out)])
     monkeypatch.setattr(peers, "ensure_peers_venv", lambda extra: None)
-    monkeypatch.setattr(peers, "peer", lambda n, s, t: _row(n, s))
+    monkeypatch.setattr(peers, "peer", lambda n, s, t, **_: _row(n, s))
     monkeypatch.setattr(peers, "ours", lambda v, s, t: _row(f"std3-jax {v}", s))
     peers.main()
     report = json.loads(out.read_text())
@@ -64,7 +64,7 @@ def test_repeats_alternate_the_one_seed_rows_and_take_median_ratios(monkeypatch,
     monkeypatch.setattr(peers, "ensure_peers_venv", lambda extra: None)
     walls = iter([30.0, 20.0, 40.0])  # rejax's wall time in each repeat
 
-    def fake_peer(name: str, seeds: int, total_steps: int) -> dict:
+    def fake_peer(name: str, seeds: int, total_steps: int, **_: int) -> dict:
         return {**_row(name, seeds), "wall_s": next(walls) if name == "rejax" else 10.0}
 
     monkeypatch.setattr(peers, "peer", fake_peer)
@@ -134,7 +134,7 @@ def test_scaling_repeats_alternate_the_scaling_rows_and_pool_with_their_pairs(
     monkeypatch.setattr(peers, "ensure_peers_venv", lambda extra: None)
     walls = iter([80.0, 60.0])  # rejax's 4-seed wall time in each round
 
-    def fake_peer(name: str, seeds: int, total_steps: int) -> dict:
+    def fake_peer(name: str, seeds: int, total_steps: int, **_: int) -> dict:
         row = _row(name, seeds)
         return {**row, "wall_s": next(walls)} if seeds == 4 else row
 
@@ -226,3 +226,59 @@ def test_a_peer_is_timed_as_a_whole_process_as_ours_is(monkeypatch, tmp_path):
     mixed = peers.summarize([peers.paired(ours, theirs), older])
     assert mixed["wall_per_repeat"] == [1.2, 1.0] and mixed["process_wall_per_repeat"] == [1.5]
     assert "process_wall" not in peers.summarize([older, older])
+
+
+def test_sb3_threads_add_a_row_per_thread_count_paired_with_ours(monkeypatch, tmp_path):
+    """--sb3-threads 1,2: SB3 twice per repeat, one torch thread (the row "sb3", as in every
+    earlier report) and two ("sb3 2 threads"), each paired with our td3; --pool still finds
+    the five rows it pools."""
+    out = tmp_path / "peers.json"
+    argv = ["peers", "--seeds", "1", "--sb3-threads", "1,2", "--out", str(out)]
+    monkeypatch.setattr(sys, "argv", argv)
+    monkeypatch.setattr(peers, "ensure_peers_venv", lambda extra: None)
+    asked = []
+
+    def fake_peer(name: str, seeds: int, total_steps: int, **kwargs: int) -> dict:
+        asked.append((name, kwargs))
+        threads = kwargs.get("torch_threads")
+        row = _row(peers.sb3_row(threads) if threads else name, seeds)
+        return {**row, "wall_s": 30.0 if threads == 2 else row["wall_s"]}
+
+    monkeypatch.setattr(peers, "peer", fake_peer)
+    monkeypatch.setattr(peers, "ours", lambda v, s, t: _row(f"std3-jax {v}", s))
+    peers.main()
+    report = json.loads(out.read_text())
+    assert asked == [
+        ("rejax", {}), ("sbx", {}), ("sb3", {"torch_threads": 1}), ("sb3", {"torch_threads": 2})
+    ]  # fmt: skip
+    assert report["sb3_torch_threads"] == [1, 2]
+    assert [r["peer"] for r in report["rows"]][2:4] == ["sb3", "sb3 2 threads"]
+    ratios = report["ratios_ours_over_peer"]
+    assert ratios["std3-jax td3 / sb3"]["wall"] == 1.0
+    assert ratios["std3-jax td3 / sb3 2 threads"]["wall"] == 3.0
+    assert len(peers.pool({"new.json": report})["passes"]) == 1
+
+
+def test_the_worker_hands_sb3_its_thread_count_and_refuses_none(monkeypatch, tmp_path):
+    """peer() passes --torch-threads to the worker and names the row after it; the worker
+    refuses a count below one before it imports anything."""
+    worker = tmp_path / "worker.py"  # prints the arguments it was given, as a row
+    worker.write_text(
+        "import json, sys\n"
+        "print(json.dumps({'peer': 'sb3', 'seeds': 1, 'wall_s': 1.0, 'argv': sys.argv[1:],"
+        " 'steady_env_steps_per_s': 1.0}))\n"
+    )
+    monkeypatch.setattr(peers, "PEERS_PYTHON", sys.executable)
+    monkeypatch.setattr(peers, "PEER_WORKER", str(worker))
+    row = peers.peer("sb3", 1, 100, torch_threads=2)
+    assert row["peer"] == "sb3 2 threads"
+    assert row["argv"] == ["sb3", "--seeds", "1", "--torch-threads", "2", "--total-steps", "100"]
+    assert peers.peer("sb3", 1, 100)["peer"] == "sb3"
+    real_worker = os.path.join(os.path.dirname(peers.__file__), "_peer_worker.py")
+    refused = subprocess.run(
+        [sys.executable, real_worker, "sb3", "--torch-threads", "0"],
+        capture_output=True,
+        text=True,
+    )
+    assert refused.returncode == 2
+    assert "--torch-threads must be >= 1, got 0" in refused.stderr
