@@ -91,8 +91,8 @@ def sb3_like_run(library: str, total_steps: int, torch_threads: int) -> dict:
         import torch
         from stable_baselines3 import TD3
 
-        # One thread by default (peers.py --sb3-threads): at these matrix sizes torch's own
-        # default, a thread per core, trains no faster on the project's 2-core boxes.
+        # `peers.py --sb3-threads` picks the count: 1 is the row of every report since the
+        # first, torch's own default (a thread per core) the one SB3's users get.
         torch.set_num_threads(torch_threads)
 
     class Clock(BaseCallback):

@@ -23,13 +23,21 @@ are debug options, and some crash XLA:CPU on some CPUs (oneDNN's dots segfault o
 EPYC without AVX-512, JAX 0.10.2). A set whose worker dies is reported as `failed`, with
 its signal or exit code, and the other sets are still measured.
 
-    python -m benchmarks.compile_time [--variant td3] [--options legacy_emitters,…]
-        [--steps 250] [--rounds 40] [--out FILE]
+Part 3, the fusions (`--fusion-rounds`). Does the compile grow with the number of fused
+kernels? JAX lowers its threefry2x32 hash (every `jax.random` call) to a rolled loop of
+small fusions on CPU and unrolls it elsewhere; unrolled, `init` and `round` hold far fewer
+fusions and compute the same bits (`op_profile --compare-threefry`). Each is compiled both
+ways, the two in turn, `--fusion-rounds` times: fusions, median compile wall and CPU s.
+
+    python -m benchmarks.compile_time [--variant td3] [--parts programs,fusions,options]
+        [--options legacy_emitters,…] [--steps 250] [--rounds 40] [--fusion-rounds 3]
+        [--out FILE]
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import resource
 import signal
@@ -49,9 +57,10 @@ from std3_jax.machine import machine_info
 from std3_jax.variants import VARIANTS
 
 if __package__:
-    from benchmarks import _common
+    from benchmarks import _common, op_profile
 else:  # `python benchmarks/compile_time.py`: this folder is sys.path[0]
     import _common
+    import op_profile
 
 # XLA:CPU debug options worth trying for compile time or for the dots' speed.
 OPTION_SETS: dict[str, dict[str, Any]] = {
@@ -66,6 +75,7 @@ OPTION_SETS: dict[str, dict[str, Any]] = {
     },
 }
 PROGRAMS = ("init", "round", "train_chunk", "training_step", "evaluate")
+PARTS = ("programs", "fusions", "options")
 
 
 def _cpu_s() -> float:
@@ -114,6 +124,36 @@ def measure_programs(
             }
         )
     return rows
+
+
+def measure_fusion_count(
+    config: TrainConfig, variant: str, rounds: int, names: Sequence[str] = ("init", "round")
+) -> dict[str, Any]:
+    """Part 3: does the compile scale with the fusions? Each of `names` compiled with JAX's
+    rolled threefry loop (its CPU lowering, the default) and with the unrolled one (its
+    lowering for other platforms), which leaves far fewer fusions; `rounds` times in turn.
+    Per program and lowering: the fusions, and the median compile wall and CPU s."""
+    lowerings = {"rolled": contextlib.nullcontext, "unrolled": op_profile.unrolled_threefry}
+    rows: dict[str, dict[str, list[dict[str, Any]]]] = {
+        n: {k: [] for k in lowerings} for n in names
+    }
+    for _ in range(rounds):
+        for lowering, context in lowerings.items():
+            with context():
+                for row in measure_programs(config, variant, names):
+                    rows[row["program"]][lowering].append(row)
+    return {
+        name: {
+            lowering: {
+                "fusions": measured[0]["fusions"],
+                "compile_s": round(statistics.median(r["compile_s"] for r in measured), 3),
+                "compile_cpu_s": round(statistics.median(r["compile_cpu_s"] for r in measured), 3),
+                "compile_s_per_round": [r["compile_s"] for r in measured],
+            }
+            for lowering, measured in by_lowering.items()
+        }
+        for name, by_lowering in rows.items()
+    }
 
 
 def _largest_difference(a: Any, b: Any) -> float:
@@ -250,17 +290,27 @@ def _option_chunk_config(variant: str, steps: int, rounds: int) -> TrainConfig:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--variant", default="td3", choices=list(VARIANTS))
+    parser.add_argument("--parts", default=",".join(PARTS), help="which parts to measure")
     parser.add_argument("--options", default=",".join(OPTION_SETS), help="option sets to try")
     parser.add_argument("--steps", type=int, default=250, help="env steps per timed chunk")
     parser.add_argument("--rounds", type=int, default=40, help="paired chunks per option set")
+    parser.add_argument(
+        "--fusion-rounds",
+        type=int,
+        default=3,
+        help="rounds of init and round compiled with the rolled and the unrolled threefry",
+    )
     parser.add_argument("--out", default=None, help="also write the JSON here")
     parser.add_argument("--worker", default=None, help=argparse.SUPPRESS)  # one option set
     args = parser.parse_args()
+    parts = _common.choose_names(parser, args.parts, list(PARTS), "--parts")
     names = _common.choose_names(parser, args.options, list(OPTION_SETS), "--options")
     if args.steps < 2 or args.steps % 2:
         parser.error(f"--steps must be an even number >= 2 (policy_delay 2), got {args.steps}")
     if args.rounds < 1:
         parser.error(f"--rounds must be >= 1, got {args.rounds}")
+    if args.fusion_rounds < 1:
+        parser.error(f"--fusion-rounds must be >= 1, got {args.fusion_rounds}")
     if args.worker is not None and args.worker not in OPTION_SETS:
         parser.error(f"--worker {args.worker!r}: not an option set")
     _common.setup_process(host_devices=1, compilation_cache=False)
@@ -271,15 +321,20 @@ def main() -> None:
         print(json.dumps(row), flush=True)
         return
     cli_round = _setup(args.variant, total_steps=21_000, eval_every=5_000)  # the peers' run
-    report = {
+    report: dict[str, Any] = {
         "benchmark": "compile_time",
         "machine": machine_info(),
         "variant": args.variant,
-        "programs": measure_programs(cli_round, args.variant),
-        "steps": args.steps,
-        "rounds": args.rounds,
-        "options": measure_options_in_workers(names, args.variant, args.steps, args.rounds),
+        "parts": parts,
     }
+    if "programs" in parts:
+        report["programs"] = measure_programs(cli_round, args.variant)
+    if "fusions" in parts:
+        report["fusion_rounds"] = args.fusion_rounds
+        report["fusion_count"] = measure_fusion_count(cli_round, args.variant, args.fusion_rounds)
+    if "options" in parts:
+        report["steps"], report["rounds"] = args.steps, args.rounds
+        report["options"] = measure_options_in_workers(names, args.variant, args.steps, args.rounds)
     _common.emit_json(report, args.out)
 
 

@@ -10,10 +10,19 @@
 # Every script prints the machine it ran on (machine_info). The peers' venv gets jax[cuda12]
 # at its own jax version, so that rejax and sbx run on the GPU as ours does (JAX_EXTRA picks
 # another pip extra); Stable-Baselines3 stays on CPU torch, as on the CPU box.
+#
+# Our jax must see the GPU: pip install -e '.[cuda12]' -c constraints.txt (or .[cuda13]).
+# Where JAX finds none, the script stops before it measures or writes anything.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 OUT=${OUT:-benchmarks/results_gpu}
 PY=${PYTHON:-python}
+backend=$("$PY" -c "import jax; print(jax.default_backend())") || backend="none: jax did not import"
+if [ "$backend" != gpu ]; then
+    echo "gpu.sh: JAX in $PY sees no GPU (its default backend: $backend). Install the" \
+        "CUDA build first: pip install -e '.[cuda12]' -c constraints.txt" >&2
+    exit 2
+fi
 mkdir -p "$OUT"
 SEEDS=1,4,16,64,256
 "$PY" -m benchmarks.throughput --env pendulum --seeds "$SEEDS" --variants td3,std3_c_fix \

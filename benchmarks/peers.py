@@ -14,7 +14,7 @@ run that does not learn; then our ratio to each peer in each of the three (`wall
 rejax. Reports from before 2026-12-21 have no `process_wall_s`.
 
     python -m benchmarks.peers [--seeds 1,2,4,8] [--repeats 1] [--scaling-repeats 1]
-        [--sb3-threads 1] [--out benchmarks/results_peers.json]
+        [--sb3-threads 1,C] [--out benchmarks/results_peers.json]
     python -m benchmarks.peers --pool A.json B.json ...
 
 `--pool` measures nothing: it reads earlier reports and takes every repeat of every report
@@ -22,9 +22,11 @@ that has all five 1-seed rows as one pass, then gives each pass's paired ratios 
 medians over all passes, with STD3_C,fix's steady rate relative to TD3's in the same pass.
 It refuses reports measured on different machines (`machine_info`'s CPU and core count).
 
-SB3 trains with one torch thread by default. `--sb3-threads 1,2` adds a row of SB3 at
-torch's own default on a 2-core box (a thread per core), named "sb3 2 threads", measured
-in turn with the others and paired with ours as every peer is.
+SB3 trains once per torch thread count in `--sb3-threads`, in turn with the other rows and
+paired with ours as every peer is. The default, `1,C` for C cores, gives the row "sb3"
+(one thread, as in every report before 2026-12-23) and "sb3 C threads", torch's own
+default, which is what SB3's users get: on the 2-core box it trained 1.13–1.16× faster than
+one thread (docs/performance.md).
 
 `--repeats N` runs the five 1-seed rows N times in turn (rejax, sbx, SB3, ours, ours, then
 again), so that a drift of a shared machine hits every row alike; the ratios are then the
@@ -75,7 +77,8 @@ def our_row(variant: str) -> str:
 
 
 OURS_TD3 = our_row("td3")  # the row every ratio is of
-ONE_SEED_ROWS = (*PEERS, *map(our_row, OUR_VARIANTS))
+OUR_ROWS = tuple(map(our_row, OUR_VARIANTS))
+ONE_SEED_ROWS = (*PEERS, *OUR_ROWS)  # what a pass needs to be pooled
 ROW_FIELDS = {"peer", "seeds", "wall_s", "steady_env_steps_per_s"}  # what `paired` reads
 
 
@@ -96,6 +99,11 @@ def ensure_peers_venv(jax_extra: str | None = None) -> None:
             check=True,
         ).stdout.strip()
         subprocess.run([*pip, f"jax[{jax_extra}]=={version}"], check=True)
+
+
+def default_sb3_threads() -> str:
+    """`--sb3-threads`'s default: one thread, then torch's default of one per core."""
+    return ",".join(map(str, dict.fromkeys((1, os.cpu_count() or 1))))
 
 
 def sb3_row(torch_threads: int) -> str:
@@ -176,8 +184,7 @@ def ratios(rows: list[dict[str, Any]], repeats: int) -> dict[str, dict[str, Any]
     over the repeats: steady env-steps/s (ours / theirs) and wall time (theirs / ours), so
     > 1 means ours is faster."""
     by = {(r["peer"], r.get("repeat", 0)): r for r in rows}
-    ours_rows = set(map(our_row, OUR_VARIANTS))
-    names = [n for n in dict.fromkeys(r["peer"] for r in rows) if n not in ours_rows]
+    names = [n for n in dict.fromkeys(r["peer"] for r in rows) if n not in OUR_ROWS]
     return {
         f"{OURS_TD3} / {name}": summarize(
             [paired(by[(OURS_TD3, k)], by[(name, k)]) for k in range(repeats)]
@@ -206,7 +213,8 @@ def scaling_ratios(scaling_rows: list[dict[str, Any]]) -> dict[str, dict[str, An
 
 def pool(reports: dict[str, dict[str, Any]]) -> dict[str, Any]:
     """Every complete repeat of the 1-seed rows in `reports` (name -> report) as one pass:
-    per pass, our td3's `paired` ratios to each peer (> 1: ours is faster) and
+    per pass, our td3's `paired` ratios to each peer row it has (SB3's at each thread
+    count among them; > 1: ours is faster) and
     STD3_C,fix's steady rate over TD3's; then the median of each over the passes, with its
     95 % bootstrap interval. The scaling rows pool the same way: every repeat with both
     rejax's and our td3's row at a seed count is one pass of that count. A ValueError if a
@@ -231,7 +239,7 @@ def pool(reports: dict[str, dict[str, Any]]) -> dict[str, Any]:
     for name, k, mine in passes:
         td3 = mine[OURS_TD3]
         entry: dict[str, Any] = {"report": name, "repeat": k, "td3_wall_s": td3["wall_s"]}
-        for peer_name in PEERS:
+        for peer_name in [n for n in mine if n not in OUR_ROWS]:  # SB3's other thread counts too
             for measure, ratio in paired(td3, mine[peer_name]).items():
                 entry[f"{measure}_vs_{peer_name}"] = round(ratio, 2)
         c_fix = mine[our_row("std3_c_fix")]["steady_env_steps_per_s"]
@@ -267,9 +275,9 @@ def main() -> None:
     )
     parser.add_argument(
         "--sb3-threads",
-        default="1",
+        default=default_sb3_threads(),
         metavar="N[,N...]",
-        help="SB3's torch threads: a row per count, in turn (1: the row `sb3`)",
+        help="SB3's torch threads, a row per count (default: 1 and one per core)",
     )
     parser.add_argument(
         "--pool", nargs="+", metavar="REPORT", help="pool earlier reports; measure nothing"

@@ -159,3 +159,19 @@ def test_op_profile_finds_the_dot_of_a_traced_matmul(tmp_path):
     ns, count = op_profile.op_times(str(tmp_path))
     assert count["dot"] >= 3 and ns["dot"] > 0
     assert set(count) <= set(op_profile.KINDS)
+
+
+def test_gpu_sh_stops_before_it_measures_where_jax_sees_no_gpu(tmp_path):
+    """On a CPU-only jax, benchmarks/gpu.sh says what to install and writes nothing, rather
+    than spending hours on CPU numbers filed as a GPU's."""
+    script = os.path.join(_common.REPO, "benchmarks", "gpu.sh")
+    out = tmp_path / "results_gpu"
+    env = {**_common.subprocess_env(), "PYTHON": sys.executable, "OUT": str(out)}
+    result = subprocess.run(["bash", script], capture_output=True, text=True, env=env)
+    assert result.returncode == 2, result.stderr
+    assert "sees no GPU (its default backend: cpu)" in result.stderr
+    assert "pip install -e '.[cuda12]' -c constraints.txt" in result.stderr
+    assert not out.exists()
+    no_jax = {**env, "PYTHON": "/bin/false"}  # a python that cannot import jax
+    result = subprocess.run(["bash", script], capture_output=True, text=True, env=no_jax)
+    assert result.returncode == 2 and "jax did not import" in result.stderr

@@ -34,9 +34,21 @@ def test_an_option_set_is_paired_with_the_default_round_by_round():
     assert set(row["compile_s"]) == set(row["env_steps_per_s"]) == {"default", "no_options"}
 
 
+def test_the_unrolled_threefry_compiles_the_same_programs_with_fewer_fusions():
+    result = compile_time.measure_fusion_count(TINY, "td3", rounds=2)
+    assert set(result) == {"init", "round"}
+    for program in result.values():
+        rolled, unrolled = program["rolled"], program["unrolled"]
+        assert 0 < unrolled["fusions"] < rolled["fusions"]
+        assert len(rolled["compile_s_per_round"]) == len(unrolled["compile_s_per_round"]) == 2
+        assert min(rolled["compile_s_per_round"]) <= rolled["compile_s"] > 0
+
+
 @pytest.mark.parametrize(
     "argv, message",
     [
+        (["--parts", "everything"], "--parts 'everything': the valid ones are programs"),
+        (["--fusion-rounds", "0"], "--fusion-rounds must be >= 1"),
         (["--options", "fast"], "--options 'fast': the valid ones are legacy_emitters"),
         (["--steps", "3"], "--steps must be an even number >= 2"),
         (["--rounds", "0"], "--rounds must be >= 1"),

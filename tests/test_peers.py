@@ -18,7 +18,9 @@ def _row(name: str, seeds: int) -> dict:
 
 def test_an_interrupted_run_keeps_its_rows(monkeypatch, tmp_path):
     out = tmp_path / "peers.json"
-    monkeypatch.setattr(sys, "argv", ["peers", "--seeds", "1,2,4", "--out", str(out)])
+    monkeypatch.setattr(
+        sys, "argv", ["peers", "--seeds", "1,2,4", "--sb3-threads", "1", "--out", str(out)]
+    )
     monkeypatch.setattr(peers, "ensure_peers_venv", lambda extra: None)
 
     def fake_peer(name: str, seeds: int, total_steps: int, **_: int) -> dict:
@@ -46,7 +48,9 @@ def test_an_interrupted_run_keeps_its_rows(monkeypatch, tmp_path):
 
 def test_a_finished_run_is_marked_complete(monkeypatch, tmp_path):
     out = tmp_path / "peers.json"
-    monkeypatch.setattr(sys, "argv", ["peers", "--seeds", "1,2", "--out", str(out)])
+    monkeypatch.setattr(
+        sys, "argv", ["peers", "--seeds", "1,2", "--sb3-threads", "1", "--out", str(out)]
+    )
     monkeypatch.setattr(peers, "ensure_peers_venv", lambda extra: None)
     monkeypatch.setattr(peers, "peer", lambda n, s, t, **_: _row(n, s))
     monkeypatch.setattr(peers, "ours", lambda v, s, t: _row(f"std3-jax {v}", s))
@@ -59,7 +63,7 @@ def test_repeats_alternate_the_one_seed_rows_and_take_median_ratios(monkeypatch,
     """Three repeats: the five rows three times, in turn; the ratio is the median of the
     paired ones."""
     out = tmp_path / "peers.json"
-    argv = ["peers", "--seeds", "1", "--repeats", "3", "--out", str(out)]
+    argv = ["peers", "--seeds", "1", "--repeats", "3", "--sb3-threads", "1", "--out", str(out)]
     monkeypatch.setattr(sys, "argv", argv)
     monkeypatch.setattr(peers, "ensure_peers_venv", lambda extra: None)
     walls = iter([30.0, 20.0, 40.0])  # rejax's wall time in each repeat
@@ -129,7 +133,8 @@ def test_scaling_repeats_alternate_the_scaling_rows_and_pool_with_their_pairs(
     """Two rounds of the 4-seed rows, in turn; the ratio is the median of the paired ones,
     and --pool takes each round (and an old report's unnumbered row) as one pass."""
     out = tmp_path / "peers.json"
-    argv = ["peers", "--seeds", "1,4", "--scaling-repeats", "2", "--out", str(out)]
+    argv = ["peers", "--seeds", "1,4", "--scaling-repeats", "2", "--sb3-threads", "1"]
+    argv += ["--out", str(out)]
     monkeypatch.setattr(sys, "argv", argv)
     monkeypatch.setattr(peers, "ensure_peers_venv", lambda extra: None)
     walls = iter([80.0, 60.0])  # rejax's 4-seed wall time in each round
@@ -256,7 +261,18 @@ def test_sb3_threads_add_a_row_per_thread_count_paired_with_ours(monkeypatch, tm
     ratios = report["ratios_ours_over_peer"]
     assert ratios["std3-jax td3 / sb3"]["wall"] == 1.0
     assert ratios["std3-jax td3 / sb3 2 threads"]["wall"] == 3.0
-    assert len(peers.pool({"new.json": report})["passes"]) == 1
+    pooled = peers.pool({"new.json": report})
+    assert len(pooled["passes"]) == 1
+    assert pooled["medians"]["wall_vs_sb3"] == 1.0
+    assert pooled["medians"]["wall_vs_sb3 2 threads"] == 3.0
+
+
+def test_sb3_trains_at_one_thread_and_at_torchs_default_unless_told(monkeypatch):
+    """--sb3-threads' default: 1, then one per core (torch's own default), once each."""
+    monkeypatch.setattr(peers.os, "cpu_count", lambda: 4)
+    assert peers.default_sb3_threads() == "1,4"
+    monkeypatch.setattr(peers.os, "cpu_count", lambda: 1)
+    assert peers.default_sb3_threads() == "1"
 
 
 def test_the_worker_hands_sb3_its_thread_count_and_refuses_none(monkeypatch, tmp_path):
