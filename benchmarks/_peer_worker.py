@@ -142,19 +142,22 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, default=1)
     parser.add_argument("--total-steps", type=int, default=21_000)
     parser.add_argument(
-        "--torch-threads", type=int, default=1, help="sb3: torch's intra-op threads"
+        "--torch-threads", type=int, default=None, help="sb3: torch's intra-op threads (1)"
     )
     args = parser.parse_args()
-    if args.torch_threads < 1:
-        parser.error(f"--torch-threads must be >= 1, got {args.torch_threads}")
+    if args.torch_threads is not None and args.peer != "sb3":
+        parser.error(f"--torch-threads is SB3's, not {args.peer}'s")
+    torch_threads = 1 if args.torch_threads is None else args.torch_threads
+    if torch_threads < 1:
+        parser.error(f"--torch-threads must be >= 1, got {torch_threads}")
     if args.peer == "rejax":
         result = rejax_run(args.seeds, args.total_steps)
     else:
         if args.seeds != 1:
             parser.error(f"{args.peer} trains one seed per process")
-        result = sb3_like_run(args.peer, args.total_steps, args.torch_threads)
+        result = sb3_like_run(args.peer, args.total_steps, torch_threads)
         if args.peer == "sb3":
-            result["torch_threads"] = args.torch_threads
+            result["torch_threads"] = torch_threads
     result = {k: round(v, 2) if isinstance(v, float) else v for k, v in result.items()}
     print(json.dumps({"peer": args.peer, "seeds": args.seeds, **result}), flush=True)
 

@@ -24,7 +24,7 @@ It refuses reports measured on different machines (`machine_info`'s CPU and core
 
 SB3 trains once per torch thread count in `--sb3-threads`, in turn with the other rows and
 paired with ours as every peer is. The default, `1,C` for C cores, gives the row "sb3"
-(one thread, as in every report before 2026-12-23) and "sb3 C threads", torch's own
+(one thread, SB3's only row before 2026-12-23) and "sb3 C threads", torch's own
 default, which is what SB3's users get: on the 2-core box it trained 1.13–1.16× faster than
 one thread (docs/performance.md).
 
@@ -120,6 +120,8 @@ def peer(
     (interpreter start and imports included), timed from here as ours is. The worker's
     temporary files (SB3's logger makes a folder per run) go to a folder removed after it.
     `torch_threads` (SB3 only) names the row `sb3_row(torch_threads)`."""
+    if torch_threads is not None and name != "sb3":
+        raise ValueError(f"torch_threads is SB3's, not {name}'s")
     command = [PEERS_PYTHON, PEER_WORKER, name, "--seeds", str(seeds)]
     if torch_threads is not None:
         command += ["--torch-threads", str(torch_threads)]
@@ -321,12 +323,8 @@ def main() -> None:
 
     for repeat in range(args.repeats):
         for name in PEERS:
-            if name != "sb3":
-                add("rows", {**peer(name, 1, steps), "repeat": repeat})
-                continue
-            for threads in sb3_threads:
-                row = peer(name, 1, steps, torch_threads=threads)
-                add("rows", {**row, "repeat": repeat})
+            for threads in sb3_threads if name == "sb3" else [None]:
+                add("rows", {**peer(name, 1, steps, torch_threads=threads), "repeat": repeat})
         for variant in OUR_VARIANTS:
             add("rows", {**ours(variant, 1, steps), "repeat": repeat})
     report["ratios_ours_over_peer"] = ratios(report["rows"], args.repeats)

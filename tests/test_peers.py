@@ -254,7 +254,8 @@ def test_sb3_threads_add_a_row_per_thread_count_paired_with_ours(monkeypatch, tm
     peers.main()
     report = json.loads(out.read_text())
     assert asked == [
-        ("rejax", {}), ("sbx", {}), ("sb3", {"torch_threads": 1}), ("sb3", {"torch_threads": 2})
+        ("rejax", {"torch_threads": None}), ("sbx", {"torch_threads": None}),
+        ("sb3", {"torch_threads": 1}), ("sb3", {"torch_threads": 2}),
     ]  # fmt: skip
     assert report["sb3_torch_threads"] == [1, 2]
     assert [r["peer"] for r in report["rows"]][2:4] == ["sb3", "sb3 2 threads"]
@@ -290,6 +291,8 @@ def test_the_worker_hands_sb3_its_thread_count_and_refuses_none(monkeypatch, tmp
     assert row["peer"] == "sb3 2 threads"
     assert row["argv"] == ["sb3", "--seeds", "1", "--torch-threads", "2", "--total-steps", "100"]
     assert peers.peer("sb3", 1, 100)["peer"] == "sb3"
+    with pytest.raises(ValueError, match="torch_threads is SB3's, not rejax's"):
+        peers.peer("rejax", 1, 100, torch_threads=2)
     real_worker = os.path.join(os.path.dirname(peers.__file__), "_peer_worker.py")
     refused = subprocess.run(
         [sys.executable, real_worker, "sb3", "--torch-threads", "0"],
@@ -298,3 +301,6 @@ def test_the_worker_hands_sb3_its_thread_count_and_refuses_none(monkeypatch, tmp
     )
     assert refused.returncode == 2
     assert "--torch-threads must be >= 1, got 0" in refused.stderr
+    not_sb3 = [sys.executable, real_worker, "sbx", "--torch-threads", "2"]
+    refused = subprocess.run(not_sb3, capture_output=True, text=True)
+    assert refused.returncode == 2 and "--torch-threads is SB3's, not sbx's" in refused.stderr
