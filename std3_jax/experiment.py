@@ -451,10 +451,10 @@ def _run(
             donate_argnums=0,
         )
         if make_plots and primary:
-            plots.preload()  # on the core the compile leaves free
+            plots.preload()  # in a thread, while the programs compile
         if state is None:
             # The training program needs only the state's shapes, so it compiles while the
-            # warm-up compiles and runs (XLA compiles on one core; the other is free).
+            # warm-up compiles and runs.
             kind = "random" if config.warmup_actions == "uniform" else "exploration-noise"
             log_line(
                 f"warm-up: {config.warmup_steps} {kind} steps × {num_runs} runs, "
