@@ -51,6 +51,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Iterable
 from typing import Any
 
 from std3_jax.machine import machine_info
@@ -80,6 +81,11 @@ OURS_TD3 = our_row("td3")  # the row every ratio is of
 OUR_ROWS = tuple(map(our_row, OUR_VARIANTS))
 ONE_SEED_ROWS = (*PEERS, *OUR_ROWS)  # what a pass needs to be pooled
 ROW_FIELDS = {"peer", "seeds", "wall_s", "steady_env_steps_per_s"}  # what `paired` reads
+
+
+def peer_rows(names: Iterable[str]) -> list[str]:
+    """The peers' row names among `names`, once each, in order (SB3's at each thread count)."""
+    return [n for n in dict.fromkeys(names) if n not in OUR_ROWS]
 
 
 def ensure_peers_venv(jax_extra: str | None = None) -> None:
@@ -186,7 +192,7 @@ def ratios(rows: list[dict[str, Any]], repeats: int) -> dict[str, dict[str, Any]
     over the repeats: steady env-steps/s (ours / theirs) and wall time (theirs / ours), so
     > 1 means ours is faster."""
     by = {(r["peer"], r.get("repeat", 0)): r for r in rows}
-    names = [n for n in dict.fromkeys(r["peer"] for r in rows) if n not in OUR_ROWS]
+    names = peer_rows(r["peer"] for r in rows)
     return {
         f"{OURS_TD3} / {name}": summarize(
             [paired(by[(OURS_TD3, k)], by[(name, k)]) for k in range(repeats)]
@@ -241,7 +247,7 @@ def pool(reports: dict[str, dict[str, Any]]) -> dict[str, Any]:
     for name, k, mine in passes:
         td3 = mine[OURS_TD3]
         entry: dict[str, Any] = {"report": name, "repeat": k, "td3_wall_s": td3["wall_s"]}
-        for peer_name in [n for n in mine if n not in OUR_ROWS]:  # SB3's other thread counts too
+        for peer_name in peer_rows(mine):
             for measure, ratio in paired(td3, mine[peer_name]).items():
                 entry[f"{measure}_vs_{peer_name}"] = round(ratio, 2)
         c_fix = mine[our_row("std3_c_fix")]["steady_env_steps_per_s"]
