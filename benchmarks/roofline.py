@@ -12,6 +12,10 @@ one XLA device:
 - `limit_gflops`: the rate of a program of the same matmuls, the same shapes in the same
   order, and nothing else (`matmul_program`): the most the update could reach on this
   machine with XLA's matmuls.
+- `square_gflops`: the rate of one square matmul of about the block's FLOPs
+  (`square_matmul`, n×n by n×n), in the same kind of program: what this machine's matmuls
+  reach on one large product. `limit_fraction_of_square` is the limit's share of it, the
+  room a faster small-matmul kernel could still find.
 - `update_gflops`: `useful_flops` / the measured time of one update block (a `lax.scan` of
   them, replayed from a filled buffer); `training_gflops`: the same FLOPs per env step
   / the measured time of `train_chunk` per env step (env step, buffer insert, sampling and
@@ -99,6 +103,12 @@ def update_matmuls(config: TrainConfig, obs_size: int, action_size: int, variant
 
 def flops(matmuls: Sequence[Matmul]) -> int:
     return sum(2 * m * k * n for m, k, n in matmuls)
+
+
+def square_matmul(total_flops: float) -> Matmul:
+    """The square matmul (n, n, n) whose 2·n³ FLOPs are nearest `total_flops`."""
+    n = max(1, round((total_flops / 2) ** (1 / 3)))
+    return (n, n, n)
 
 
 def matmul_program(matmuls: Sequence[Matmul], blocks: int):
@@ -223,21 +233,25 @@ def measure(config: TrainConfig, variant: str, blocks: int, rounds: int) -> dict
     )
     chunk = jax.jit(lambda s: trainer.train_chunk(setup, s)[0], donate_argnums=0)
     program, args = matmul_program(needed, blocks)
+    square = square_matmul(useful)
+    square_program, square_args = matmul_program([square], blocks)
     optimizer, optimizer_args = optimizer_program(setup, state, blocks)
     # The chunk starts from its own copy of the state: the update program donates its one.
     chunk_state = jax.tree.map(jnp.copy, state)
-    update_s, step_s, limit_s, optimizer_s = interleaved_best_s(
+    update_s, step_s, limit_s, optimizer_s, square_s = interleaved_best_s(
         [
             (scanned, (state,), lambda o, _: (o,)),
             (chunk, (chunk_state,), lambda o, _: (o,)),
             (program, args, None),
             (optimizer, optimizer_args, lambda o, _: (o,)),
+            (square_program, square_args, None),
         ],
         rounds,
     )
     update_s /= blocks
     step_s /= config.eval_every  # per env step = per critic update
     limit_rate = useful * blocks / limit_s
+    square_rate = flops([square]) * blocks / square_s
 
     update_rate = useful / update_s
     training_rate = useful / config.policy_delay / step_s
@@ -248,6 +262,9 @@ def measure(config: TrainConfig, variant: str, blocks: int, rounds: int) -> dict
         "useful_flops": useful,
         "xla_flops": int(xla_flops),
         "limit_gflops": round(limit_rate / 1e9, 2),
+        "square_n": square[0],
+        "square_gflops": round(square_rate / 1e9, 2),
+        "limit_fraction_of_square": round(limit_rate / square_rate, 3),
         "update_gflops": round(update_rate / 1e9, 2),
         "update_fraction": round(update_rate / limit_rate, 3),
         "training_gflops": round(training_rate / 1e9, 2),

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+import pytest
 
 from benchmarks import roofline
 from std3_jax.config import TrainConfig
@@ -38,6 +39,13 @@ def test_std3_update_needs_the_actor_on_twice_the_rows():
     assert roofline.flops(roofline.update_matmuls(TINY, 3, 1, "td3_reward_penalty")) == td3
 
 
+def test_square_matmul_has_the_nearest_cube_of_flops():
+    assert roofline.square_matmul(2 * 654**3) == (654, 654, 654)
+    # 0.559 GFLOP, TD3's block at batch 100: 2·654³ = 0.5595e9, nearer than 653 or 655.
+    assert roofline.square_matmul(0.559e9) == (654, 654, 654)
+    assert roofline.square_matmul(1.0) == (1, 1, 1)
+
+
 def test_interleaved_best_s_threads_donated_state_and_keeps_the_best():
     step = jax.jit(lambda x: x + 1.0, donate_argnums=0)
     plain = jax.jit(lambda x: x * 2.0)
@@ -57,3 +65,9 @@ def test_tiny_measurement_counts_no_more_than_xla():
     # Adding the optimizer's time to the matmuls' can only lower the limit.
     assert 0 < row["limit_with_optimizer_gflops"] < row["limit_gflops"]
     assert row["update_fraction_with_optimizer"] > row["update_fraction"]
+    n = row["square_n"]
+    assert roofline.square_matmul(row["useful_flops"]) == (n, n, n)
+    assert row["square_gflops"] > 0
+    assert row["limit_fraction_of_square"] == pytest.approx(
+        row["limit_gflops"] / row["square_gflops"], rel=0.02
+    )
