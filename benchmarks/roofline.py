@@ -106,7 +106,8 @@ def flops(matmuls: Sequence[Matmul]) -> int:
 
 
 def square_matmul(total_flops: float) -> Matmul:
-    """The square matmul (n, n, n) whose 2·n³ FLOPs are nearest `total_flops`."""
+    """The square matmul (n, n, n) of about `total_flops`: n is the cube root of
+    `total_flops` / 2, rounded."""
     n = max(1, round((total_flops / 2) ** (1 / 3)))
     return (n, n, n)
 

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
-import pytest
 
 from benchmarks import roofline
 from std3_jax.config import TrainConfig
@@ -41,7 +40,7 @@ def test_std3_update_needs_the_actor_on_twice_the_rows():
 
 def test_square_matmul_has_the_nearest_cube_of_flops():
     assert roofline.square_matmul(2 * 654**3) == (654, 654, 654)
-    # 0.559 GFLOP, TD3's block at batch 100: 2·654³ = 0.5595e9, nearer than 653 or 655.
+    # 0.559 GFLOP, TD3's block at batch 100: the cube root of 0.2795e9 is 653.8.
     assert roofline.square_matmul(0.559e9) == (654, 654, 654)
     assert roofline.square_matmul(1.0) == (1, 1, 1)
 
@@ -67,7 +66,8 @@ def test_tiny_measurement_counts_no_more_than_xla():
     assert row["update_fraction_with_optimizer"] > row["update_fraction"]
     n = row["square_n"]
     assert roofline.square_matmul(row["useful_flops"]) == (n, n, n)
-    assert row["square_gflops"] > 0
-    assert row["limit_fraction_of_square"] == pytest.approx(
-        row["limit_gflops"] / row["square_gflops"], rel=0.02
-    )
+    limit, square = row["limit_gflops"], row["square_gflops"]
+    assert square > 0.005
+    # The fraction is computed before the two rates are rounded to 0.01 GFLOP/s.
+    low, high = (limit - 0.005) / (square + 0.005), (limit + 0.005) / (square - 0.005)
+    assert low - 5e-4 <= row["limit_fraction_of_square"] <= high + 5e-4
