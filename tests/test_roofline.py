@@ -38,7 +38,7 @@ def test_std3_update_needs_the_actor_on_twice_the_rows():
     assert roofline.flops(roofline.update_matmuls(TINY, 3, 1, "td3_reward_penalty")) == td3
 
 
-def test_square_matmul_has_the_nearest_cube_of_flops():
+def test_square_matmul_rounds_the_cube_root_of_half_the_flops():
     assert roofline.square_matmul(2 * 654**3) == (654, 654, 654)
     # 0.559 GFLOP, TD3's block at batch 100: the cube root of 0.2795e9 is 653.8.
     assert roofline.square_matmul(0.559e9) == (654, 654, 654)
