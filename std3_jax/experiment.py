@@ -439,6 +439,7 @@ def _run(
     append_log(f"versions: {json.dumps(library_versions())}")
     t0 = time.time()
     close_bar = close_board = None
+    stop.finish_writes = store.wait  # checkpoints are written in the background
     try:
         # Nothing in flight is worth finishing until training starts: exit at once.
         stop.exit_message = _saved_message(run_dir, store, spec)
@@ -485,6 +486,7 @@ def _run(
         last_chunk = config.num_chunks if max_chunks is None else min(max_chunks, config.num_chunks)
         t_train = time.time()
         state, chunk, last = train_loop(round_fn, state, spec, first_chunk, last_chunk, hooks, stop)
+        store.wait()  # the last checkpoint is part of training's time
         train_s = time.time() - t_train
         if chunk < last_chunk:  # a signal (to this or another process) stopped the loop
             raise _stopped(stop, run_dir, store, spec)
@@ -493,7 +495,8 @@ def _run(
             close_bar()
         if close_board is not None:
             close_board()
-        store.close()
+        store.close()  # waits for the checkpoint being written
+        stop.finish_writes = None
     elapsed = time.time() - t0
     timing = {
         "compile_s": round(compile_s, 2),

@@ -8,8 +8,10 @@ blocked in an XLA compile or a device wait would hear Ctrl-C only when that call
   flight, once it is checkpointed. While nothing is in flight that is worth finishing
   (compiling, the warm-up), the handler exits at once with `exit_message`.
 - A second signal exits at once, except inside `critical()` (a file being written), where
-  it exits as soon as the write is done. The last complete checkpoint stays readable:
-  orbax writes each checkpoint to a temporary directory and renames it when complete.
+  it exits as soon as the write is done. Before any exit, `finish_writes` completes the
+  checkpoint orbax is still writing in the background, so the newest chunk is not lost.
+  The last complete checkpoint stays readable in any case: orbax writes each checkpoint
+  to a temporary directory and renames it when complete.
 """
 
 from __future__ import annotations
@@ -37,6 +39,8 @@ class StopFlag:
         self.signal_name = ""
         # When set, the first signal exits at once with this message (nothing to finish).
         self.exit_message: str | None = None
+        # Called before exiting: completes a checkpoint still being written (the store's wait).
+        self.finish_writes: Callable[[], None] | None = None
         self._critical = 0
         self._exit_after_critical = False
 
@@ -59,6 +63,8 @@ class StopFlag:
         )
 
     def _exit(self, message: str) -> None:
+        if self.finish_writes is not None:
+            self.finish_writes()
         print(f"\n{message}", file=sys.stderr, flush=True)
         sys.stdout.flush()
         os._exit(EXIT_INTERRUPTED)  # no interpreter teardown under a running XLA thread

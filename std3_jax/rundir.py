@@ -421,15 +421,26 @@ class CheckpointStore:
         self.manager = ocp.CheckpointManager(directory, options=options)
 
     def steps(self) -> list[int]:
+        """The chunks on disk, once the checkpoint being written (if any) is complete."""
+        self.wait()
         return sorted(self.manager.all_steps())
 
     def save(self, chunk: int, state: Any, fingerprint: str) -> None:
-        """Save `state` as checkpoint `chunk` and wait until it is on disk."""
+        """Start saving `state` as checkpoint `chunk`; returns once orbax holds its own copy.
+
+        The write goes on in orbax's background thread while the next chunk trains (orbax
+        copies host arrays before it returns, so `state` may change). The next save, `wait`,
+        `steps` and `close` wait for it to complete; until then the checkpoint before it is
+        the newest on disk (orbax writes to a temporary directory and renames it).
+        """
         args = ocp.args.Composite(
             state=ocp.args.StandardSave(_without_empty(_host(state))),
             meta=ocp.args.JsonSave({"fingerprint": fingerprint, "chunk": chunk}),
         )
         self.manager.save(chunk, args=args, force=True)
+
+    def wait(self) -> None:
+        """Block until the checkpoint being written, if any, is complete on disk."""
         self.manager.wait_until_finished()
 
     def restore_latest(self, like: Any, fingerprint: str) -> tuple[int, Any] | None:

@@ -47,6 +47,22 @@ def test_zero_size_leaves_round_trip_as_host_arrays(tmp_path):
         np.testing.assert_array_equal(got, want)
 
 
+def test_a_checkpoint_is_written_in_the_background_from_a_copy_of_the_state(tmp_path):
+    """`save` returns while orbax writes; `steps` waits for the write, and the checkpoint
+    holds the state as it was when `save` was called."""
+    state = {"weights": np.arange(4_000_000, dtype=np.float32)}  # 16 MB: a write that takes time
+    store = _store(tmp_path)
+    store.save(1, state, "abc")
+    state["weights"][:] = -1.0  # the caller's arrays change while the write goes on
+    assert store.steps() == [1]
+    assert os.listdir(tmp_path / "ckpt") == ["1"]  # complete: not orbax's temporary name
+    like = jax.eval_shape(lambda: {"weights": jnp.zeros(4_000_000, jnp.float32)})
+    step, restored = store.restore_latest(like, "abc")
+    assert step == 1
+    np.testing.assert_array_equal(restored["weights"], np.arange(4_000_000, dtype=np.float32))
+    store.close()
+
+
 def test_a_checkpoint_of_another_config_is_refused(tmp_path):
     store = _store(tmp_path)
     store.save(1, _state(), "abc")
@@ -58,11 +74,15 @@ def test_a_truncated_newest_checkpoint_is_moved_aside(tmp_path):
     store = _store(tmp_path)
     store.save(1, _state(0.0), "abc")
     store.save(2, _state(1.0), "abc")
+    store.wait()  # written in the background: complete it before damaging it
     newest = tmp_path / "ckpt" / "2"
+    truncated = 0
     for root, _, files in os.walk(newest):  # truncate every data file of checkpoint 2
         for name in files:
             with open(os.path.join(root, name), "r+b") as f:
                 f.truncate(max(0, os.path.getsize(os.path.join(root, name)) // 3))
+            truncated += 1
+    assert truncated > 0
     step, restored = store.restore_latest(jax.eval_shape(_state), "abc")
     assert step == 1
     np.testing.assert_array_equal(restored.weights, np.arange(6.0).reshape(2, 3))

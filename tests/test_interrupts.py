@@ -1,10 +1,14 @@
-"""`interrupts.overlapped`: two calls at once (the training compile beside the warm-up)."""
+"""`interrupts`: two calls at once (the training compile beside the warm-up), and what a
+signal does before the process exits."""
 
+import signal
 import threading
 
 import pytest
 
-from std3_jax.interrupts import overlapped, wait
+from std3_jax import interrupts
+from std3_jax.errors import EXIT_INTERRUPTED
+from std3_jax.interrupts import StopFlag, overlapped, wait
 
 
 def test_overlapped_runs_both_at_once_and_returns_both_results():
@@ -44,3 +48,48 @@ def test_overlapped_raises_either_error_after_both_ended():
 
 def test_wait_of_overlapped_passes_the_results_through():
     assert wait(overlapped, lambda: "compiled", lambda: "warmed up") == ("compiled", "warmed up")
+
+
+class _Exited(Exception):
+    pass
+
+
+@pytest.fixture
+def exits(monkeypatch) -> list[str]:
+    """What happened in order: "finish" (the store's wait) and "exit CODE" (os._exit)."""
+    events: list[str] = []
+
+    def fake_exit(code: int) -> None:
+        events.append(f"exit {code}")
+        raise _Exited
+
+    monkeypatch.setattr(interrupts.os, "_exit", fake_exit)
+    return events
+
+
+def test_a_second_signal_completes_the_checkpoint_being_written_before_it_exits(exits):
+    flag = StopFlag()
+    flag.finish_writes = lambda: exits.append("finish")
+    flag.request(signal.SIGINT, None)
+    assert flag.requested and exits == []  # the first one only asks the loop to stop
+    with pytest.raises(_Exited):
+        flag.request(signal.SIGINT, None)
+    assert exits == ["finish", f"exit {EXIT_INTERRUPTED}"]
+
+
+def test_a_second_signal_inside_a_write_exits_after_it_and_after_the_background_write(exits):
+    flag = StopFlag()
+    flag.finish_writes = lambda: exits.append("finish")
+    flag.request(signal.SIGTERM, None)
+    with pytest.raises(_Exited), flag.critical():
+        flag.request(signal.SIGTERM, None)
+        exits.append("file written")
+    assert exits == ["file written", "finish", f"exit {EXIT_INTERRUPTED}"]
+
+
+def test_an_exit_while_compiling_has_no_write_to_finish(exits):
+    flag = StopFlag()
+    flag.exit_message = "no chunk had finished"
+    with pytest.raises(_Exited):
+        flag.request(signal.SIGINT, None)
+    assert exits == [f"exit {EXIT_INTERRUPTED}"]
