@@ -64,7 +64,10 @@ class StopFlag:
 
     def _exit(self, message: str) -> None:
         if self.finish_writes is not None:
-            self.finish_writes()
+            try:
+                self.finish_writes()
+            except Exception as err:  # noqa: BLE001 - a failed write must not stop the exit
+                print(f"\nthe checkpoint being written failed: {err}", file=sys.stderr)
         print(f"\n{message}", file=sys.stderr, flush=True)
         sys.stdout.flush()
         os._exit(EXIT_INTERRUPTED)  # no interpreter teardown under a running XLA thread

@@ -47,7 +47,7 @@ def test_zero_size_leaves_round_trip_as_host_arrays(tmp_path):
         np.testing.assert_array_equal(got, want)
 
 
-def test_a_checkpoint_is_written_in_the_background_from_a_copy_of_the_state(tmp_path):
+def test_steps_wait_for_the_write_and_the_checkpoint_holds_the_state_as_saved(tmp_path):
     """`save` returns while orbax writes; `steps` waits for the write, and the checkpoint
     holds the state as it was when `save` was called."""
     state = {"weights": np.arange(4_000_000, dtype=np.float32)}  # 16 MB: a write that takes time

@@ -87,6 +87,21 @@ def test_a_second_signal_inside_a_write_exits_after_it_and_after_the_background_
     assert exits == ["file written", "finish", f"exit {EXIT_INTERRUPTED}"]
 
 
+def test_a_write_that_fails_does_not_stop_the_exit(exits, capsys):
+    flag = StopFlag()
+
+    def failing_write() -> None:
+        exits.append("finish")
+        raise OSError("No space left on device")
+
+    flag.finish_writes = failing_write
+    flag.request(signal.SIGINT, None)
+    with pytest.raises(_Exited):
+        flag.request(signal.SIGINT, None)
+    assert exits == ["finish", f"exit {EXIT_INTERRUPTED}"]
+    assert "the checkpoint being written failed: No space left on device" in capsys.readouterr().err
+
+
 def test_an_exit_while_compiling_has_no_write_to_finish(exits):
     flag = StopFlag()
     flag.exit_message = "no chunk had finished"
