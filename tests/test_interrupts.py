@@ -102,9 +102,15 @@ def test_a_write_that_fails_does_not_stop_the_exit(exits, capsys):
     assert "the checkpoint being written failed: No space left on device" in capsys.readouterr().err
 
 
-def test_an_exit_while_compiling_has_no_write_to_finish(exits):
+def test_a_first_signal_while_compiling_exits_at_once_after_the_store_and_its_message(
+    exits, capsys
+):
+    """As `experiment.run` sets it up while compiling: the store's wait (nothing is in
+    flight yet) and the message of what is on disk; the first signal exits."""
     flag = StopFlag()
+    flag.finish_writes = lambda: exits.append("finish")
     flag.exit_message = "no chunk had finished"
     with pytest.raises(_Exited):
         flag.request(signal.SIGINT, None)
-    assert exits == [f"exit {EXIT_INTERRUPTED}"]
+    assert exits == ["finish", f"exit {EXIT_INTERRUPTED}"]
+    assert "interrupted by SIGINT: no chunk had finished" in capsys.readouterr().err
