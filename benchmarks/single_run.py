@@ -14,13 +14,18 @@ peers' comparison (`issue 11`). Settings:
   (`--xla_cpu_multi_thread_eigen=false`), to see whether one run already uses both cores.
 
 `--repeats N` runs the settings in turn N times (A B A B …), so that a drift of a shared
-machine hits every setting alike; compare the medians.
+machine hits every setting alike. `paired` then sets each setting against the first one
+named, repeat by repeat: the median of the per-repeat ratios of the process wall time, the
+training time and the compile time, with the 95 % bootstrap interval of each median, and
+whether every run ended at the first setting's return. `--pool A.json B.json …` measures
+nothing: it pairs the rows of earlier reports of one setup and machine.
 
 Prints one JSON document: per setting the process wall time, the compile time, the
 training time and the steady env-steps/s of real runs (from summary.json's `timing`), and
 the final return (so that no setting is compared on a run that does not learn).
 
     python -m benchmarks.single_run [--seeds 1] [--settings …] [--repeats 1] [--out FILE]
+    python -m benchmarks.single_run --pool A.json B.json … [--settings …] [--out FILE]
 """
 
 from __future__ import annotations
@@ -28,10 +33,12 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import statistics
 import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Sequence
 from typing import Any
 
 from std3_jax.machine import machine_info
@@ -94,6 +101,74 @@ def measure(setting: str, variant: str, seeds: int, total_steps: int, eval_every
     }
 
 
+# The timings `paired` sets against the first setting's, each as this setting's over it.
+PAIRED_TIMES = ("process_wall_s", "train_s", "compile_s")
+
+
+def paired(rows: Sequence[dict[str, Any]], settings: Sequence[str]) -> list[dict[str, Any]]:
+    """Each of `settings[1:]` against `settings[0]`, per variant and seed count, over the
+    repeats that measured both (`report` and `repeat` of a row name its repeat): per timing
+    in `PAIRED_TIMES` the ratios this setting / the first, < 1 meaning this one is faster,
+    their median and its 95 % interval; `same_return`, whether every run ended at the first
+    setting's final return."""
+    by_key: dict[tuple[str, int, str], dict[tuple[Any, int], dict[str, Any]]] = {}
+    for row in rows:
+        key = (row["variant"], row["seeds"], row["setting"])
+        by_key.setdefault(key, {})[(row.get("report"), row.get("repeat", 0))] = row
+    out = []
+    for variant, seeds in dict.fromkeys((r["variant"], r["seeds"]) for r in rows):
+        base = by_key.get((variant, seeds, settings[0]), {})
+        for setting in settings[1:]:
+            other = by_key.get((variant, seeds, setting), {})
+            repeats = [k for k in base if k in other]
+            if not repeats:
+                continue
+            entry: dict[str, Any] = {
+                "setting": setting,
+                "against": settings[0],
+                "variant": variant,
+                "seeds": seeds,
+                "pairs": len(repeats),
+            }
+            for field in PAIRED_TIMES:
+                ratios = [other[k][field] / base[k][field] for k in repeats]
+                name = field.removesuffix("_s")
+                entry[f"{name}_ratio"] = round(statistics.median(ratios), 4)
+                entry[f"{name}_ratio_ci95"] = _common.median_interval(ratios, digits=4)
+                entry[f"{name}_ratio_per_pair"] = [round(x, 4) for x in ratios]
+            entry["same_return"] = all(
+                other[k]["final_return"] == base[k]["final_return"] for k in repeats
+            )
+            out.append(entry)
+    return out
+
+
+def pool(reports: dict[str, dict[str, Any]], settings: Sequence[str]) -> dict[str, Any]:
+    """The rows of several reports (name -> report) of one setup and machine, each tagged
+    with its report, and their `paired` summary. A ValueError if the setups or machines
+    differ, or a report is not a single_run report."""
+    fields = {"setting", "variant", "seeds", "final_return", *PAIRED_TIMES}
+    rows = []
+    for name, report in reports.items():
+        for row in _common.report_rows(name, report, "rows", fields, "single_run"):
+            rows.append({**row, "report": name})
+    setups = {(r.get("total_steps"), r.get("eval_every")) for r in reports.values()}
+    if len(setups) > 1:
+        raise ValueError(
+            f"the reports measured different setups (total_steps, eval_every): {sorted(setups)}"
+        )
+    machine = _common.common_machine(reports)
+    total_steps, eval_every = setups.pop()
+    return {
+        "benchmark": "single_run_pool",
+        "reports": list(reports),
+        "total_steps": total_steps,
+        "eval_every": eval_every,
+        "machine": machine,
+        "paired": paired(rows, settings),
+    }
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--variants", default="td3")
@@ -103,10 +178,20 @@ def main() -> None:
     parser.add_argument("--eval-every", type=int, default=5_000)
     parser.add_argument("--repeats", type=int, default=1, help="rounds of all settings, in turn")
     parser.add_argument("--out", default=None, help="also write the JSON here")
+    parser.add_argument(
+        "--pool", nargs="+", metavar="REPORT", help="pair earlier reports; measure nothing"
+    )
     args = parser.parse_args()
     if args.repeats < 1:
         parser.error(f"--repeats must be >= 1, got {args.repeats}")
     settings = _common.choose_names(parser, args.settings, list(SETTINGS), "--settings")
+    if args.pool:
+        try:
+            pooled = pool(_common.read_reports(parser, args.pool), settings)
+        except ValueError as err:
+            parser.error(f"--pool: {err}")
+        _common.emit_json(pooled, args.out)
+        return
     variants = _common.choose_names(parser, args.variants, list(VARIANTS), "--variants")
     seed_counts = _common.choose_counts(parser, args.seeds, "--seeds")
     rows: list[dict[str, Any]] = []
@@ -124,6 +209,7 @@ def main() -> None:
         "eval_every": args.eval_every,
         "machine": machine_info(),
         "rows": rows,
+        "paired": paired(rows, settings),
     }
     _common.emit_json(report, args.out)
 
