@@ -26,7 +26,7 @@ SB3 trains once per torch thread count in `--sb3-threads`, in turn with the othe
 paired with ours as every peer is. The default, `1,C` for C cores, gives the row "sb3"
 (one thread, SB3's only row before 2026-12-23) and "sb3 C threads", torch's own
 default, which is what SB3's users get: on the 2-core box it trained 1.03–1.31× faster than
-one thread over twelve repeats (docs/performance.md).
+one thread over fourteen repeats (docs/performance.md).
 
 `--repeats N` runs the five 1-seed rows N times in turn (rejax, sbx, SB3, ours, ours, then
 again), so that a drift of a shared machine hits every row alike; the ratios are then the
