@@ -64,6 +64,7 @@ def test_choose_counts_refuses_what_is_not_a_positive_integer(capsys, text, show
         (op_profile, ["--programs", "step"], "--programs 'step': the valid ones are train_chunk,"),
         (op_profile, ["--rounds", "0"], "--rounds must be >= 1, got 0"),
         (single_run, ["--repeats", "0"], "--repeats must be >= 1, got 0"),
+        (single_run, ["--pool", "/no/report.json"], "--pool: cannot read /no/report.json"),
         (startup, ["--exits", "cli,os_exit"], "--exits 'os_exit': the valid ones are cli, plain"),
         (startup, ["--python", "/no/python"], "--python '/no/python' is not an executable"),
         (startup, ["--repeats", "0"], "--repeats must be >= 1, got 0"),

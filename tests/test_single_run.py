@@ -107,3 +107,13 @@ def test_the_pool_command_writes_the_summary(tmp_path, capsys, monkeypatch):
     written = json.loads(out.read_text())
     assert written["paired"][0]["process_wall_ratio"] == 0.8
     assert json.loads(capsys.readouterr().out) == written
+
+
+def test_the_pool_command_names_a_report_of_another_kind(tmp_path, capsys, monkeypatch):
+    path = tmp_path / "peers.json"
+    path.write_text(json.dumps({"benchmark": "peers", "rows": [{"peer": "rejax"}]}))
+    monkeypatch.setattr("sys.argv", ["single_run", "--pool", str(path)])
+    with pytest.raises(SystemExit) as exit_info:
+        single_run.main()
+    assert exit_info.value.code == 2
+    assert f"--pool: {path} is not a single_run report" in capsys.readouterr().err
