@@ -68,6 +68,9 @@ OPTION_SETS: dict[str, dict[str, Any]] = {
     "legacy_emitters": {"xla_cpu_use_fusion_emitters": False},
     # LLVM's -O1 instead of -O2 for the kernels
     "llvm_o1": {"xla_backend_optimization_level": 1},
+    # XLA:CPU's own (Eigen) dots instead of YNNPACK's, XLA:CPU's default library for dots
+    # here: XLA_FLAGS=--xla_cpu_experimental_ynn_fusion_type= (an empty list)
+    "eigen_dots": {"xla_cpu_experimental_ynn_fusion_type": ""},
     # the dots through oneDNN instead of XLA:CPU's default library
     "onednn_dots": {
         "xla_cpu_use_onednn": True,
