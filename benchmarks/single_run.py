@@ -11,7 +11,9 @@ peers' comparison (`issue 11`). Settings:
   one run computes 4 on a 2-core machine;
 - `one_device`: the default with `JAX_NUM_CPU_DEVICES=1` (one XLA device for the process);
 - `no_eigen_threads`: the default with XLA's multi-threaded Eigen matmuls off
-  (`--xla_cpu_multi_thread_eigen=false`), to see whether one run already uses both cores.
+  (`--xla_cpu_multi_thread_eigen=false`), to see whether one run already uses both cores;
+- `eigen_dots`: the default with XLA:CPU's own (Eigen) dots instead of YNNPACK's
+  (`--xla_cpu_experimental_ynn_fusion_type=`, an empty list).
 
 `--repeats N` runs the settings in turn N times (A B A B …), so that a drift of a shared
 machine hits every setting alike. `paired` then sets each setting against the first one
@@ -55,6 +57,7 @@ SETTINGS: dict[str, tuple[list[str], dict[str, str]]] = {
     "exact": (["--exact"], {}),
     "one_device": ([], {"JAX_NUM_CPU_DEVICES": "1"}),
     "no_eigen_threads": ([], {"XLA_FLAGS": "--xla_cpu_multi_thread_eigen=false"}),
+    "eigen_dots": ([], {"XLA_FLAGS": "--xla_cpu_experimental_ynn_fusion_type="}),
 }
 
 
