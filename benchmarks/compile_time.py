@@ -13,7 +13,8 @@ with LLVM).
 
 Part 2, the options (`--options`, each a set of XLA debug options given to
 `.compile(compiler_options=…)`). For each set it compiles the vmapped `train_chunk` of
-`--steps` env steps with the set and without it. It checks whether one chunk from the
+`--steps` env steps of `--runs` runs (1: the peers' run; 3: a device's share of the
+README's run) with the set and without it. It checks whether one chunk from the
 same state ends in the same actor parameters, bit for bit, or else gives the largest
 difference. It then times `--rounds` chunks of each in turn (ABAB…, then BABA…), so that
 a drift of a shared machine hits both alike, and gives the median of the per-round time
@@ -30,7 +31,7 @@ fusions and compute the same bits (`op_profile --compare-threefry`). Each is com
 ways, the two in turn, `--fusion-rounds` times: fusions, median compile wall and CPU s.
 
     python -m benchmarks.compile_time [--variant td3] [--parts programs,fusions,options]
-        [--options legacy_emitters,…] [--steps 250] [--rounds 40] [--fusion-rounds 3]
+        [--options legacy_emitters,…] [--steps 250] [--rounds 40] [--runs 1] [--fusion-rounds 3]
         [--out FILE]
 """
 
@@ -167,13 +168,17 @@ def _largest_difference(a: Any, b: Any) -> float:
 
 
 def measure_options(
-    config: TrainConfig, variant: str, option_sets: dict[str, dict[str, Any]], rounds: int
+    config: TrainConfig,
+    variant: str,
+    option_sets: dict[str, dict[str, Any]],
+    rounds: int,
+    runs: int = 1,
 ) -> list[dict[str, Any]]:
-    """Part 2: per option set, its compile of the vmapped `train_chunk` against the default
-    one (compiled once, first), one chunk's parameters against the default's, and `rounds`
-    paired chunk times."""
+    """Part 2: per option set, its compile of the vmapped `train_chunk` of `runs` runs
+    against the default one (compiled once, first), one chunk's parameters against the
+    default's, and `rounds` paired chunk times."""
     chunk_trainer = trainer.make_train(config)
-    keys, hparams = _common.run_inputs(config, variant, 1)
+    keys, hparams = _common.run_inputs(config, variant, runs)
     init = jax.jit(jax.vmap(chunk_trainer.init))
     chunk = jax.jit(jax.vmap(chunk_trainer.train_chunk), donate_argnums=0)
 
@@ -223,7 +228,7 @@ def measure_options(
     return rows
 
 
-def _worker_command(name: str, variant: str, steps: int, rounds: int) -> list[str]:
+def _worker_command(name: str, variant: str, steps: int, rounds: int, runs: int = 1) -> list[str]:
     return [
         sys.executable,
         "-m",
@@ -236,6 +241,8 @@ def _worker_command(name: str, variant: str, steps: int, rounds: int) -> list[st
         str(steps),
         "--rounds",
         str(rounds),
+        "--runs",
+        str(runs),
     ]
 
 
@@ -249,14 +256,14 @@ def _failure(returncode: int) -> str:
 
 
 def measure_options_in_workers(
-    names: Sequence[str], variant: str, steps: int, rounds: int
+    names: Sequence[str], variant: str, steps: int, rounds: int, runs: int = 1
 ) -> list[dict[str, Any]]:
     """Part 2 with each option set in its own fresh process (`measure_options` there); a
     worker that dies gives a row with `failed` and the tail of its stderr."""
     rows = []
     for name in names:
         result = subprocess.run(
-            _worker_command(name, variant, steps, rounds),
+            _worker_command(name, variant, steps, rounds, runs),
             capture_output=True,
             text=True,
             # this tree's std3_jax and benchmarks, whatever the venv's editable install points at
@@ -297,6 +304,7 @@ def main() -> None:
     parser.add_argument("--options", default=",".join(OPTION_SETS), help="option sets to try")
     parser.add_argument("--steps", type=int, default=250, help="env steps per timed chunk")
     parser.add_argument("--rounds", type=int, default=40, help="paired chunks per option set")
+    parser.add_argument("--runs", type=int, default=1, help="vmapped runs in the options' chunk")
     parser.add_argument(
         "--fusion-rounds",
         type=int,
@@ -312,6 +320,8 @@ def main() -> None:
         parser.error(f"--steps must be an even number >= 2 (policy_delay 2), got {args.steps}")
     if args.rounds < 1:
         parser.error(f"--rounds must be >= 1, got {args.rounds}")
+    if args.runs < 1:
+        parser.error(f"--runs must be >= 1, got {args.runs}")
     if args.fusion_rounds < 1:
         parser.error(f"--fusion-rounds must be >= 1, got {args.fusion_rounds}")
     if args.worker is not None and args.worker not in OPTION_SETS:
@@ -320,7 +330,7 @@ def main() -> None:
     if args.worker is not None:
         chunk = _option_chunk_config(args.variant, args.steps, args.rounds)
         options = {args.worker: OPTION_SETS[args.worker]}
-        (row,) = measure_options(chunk, args.variant, options, args.rounds)
+        (row,) = measure_options(chunk, args.variant, options, args.rounds, args.runs)
         print(json.dumps(row), flush=True)
         return
     cli_round = _setup(args.variant, total_steps=21_000, eval_every=5_000)  # the peers' run
@@ -336,8 +346,10 @@ def main() -> None:
         report["fusion_rounds"] = args.fusion_rounds
         report["fusion_count"] = measure_fusion_count(cli_round, args.variant, args.fusion_rounds)
     if "options" in parts:
-        report["steps"], report["rounds"] = args.steps, args.rounds
-        report["options"] = measure_options_in_workers(names, args.variant, args.steps, args.rounds)
+        report["steps"], report["rounds"], report["runs"] = args.steps, args.rounds, args.runs
+        report["options"] = measure_options_in_workers(
+            names, args.variant, args.steps, args.rounds, args.runs
+        )
     _common.emit_json(report, args.out)
 
 

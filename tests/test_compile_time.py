@@ -64,7 +64,7 @@ def test_bad_arguments_are_refused_before_anything_compiles(monkeypatch, capsys,
 
 
 def _fake_worker(code: str):
-    return lambda name, variant, steps, rounds: [sys.executable, "-c", code]
+    return lambda name, variant, steps, rounds, runs: [sys.executable, "-c", code]
 
 
 def test_each_option_set_runs_in_its_own_worker_and_a_dead_one_is_reported(monkeypatch):
@@ -92,8 +92,9 @@ def test_each_option_set_runs_in_its_own_worker_and_a_dead_one_is_reported(monke
 
 
 def test_the_worker_command_names_its_option_set_and_chunk():
-    command = compile_time._worker_command("llvm_o1", "std3_c_fix", 250, 40)
+    command = compile_time._worker_command("llvm_o1", "std3_c_fix", 250, 40, 3)
     assert command[:3] == [sys.executable, "-m", "benchmarks.compile_time"]
     assert command[3:] == [
         "--worker", "llvm_o1", "--variant", "std3_c_fix", "--steps", "250", "--rounds", "40",
+        "--runs", "3",
     ]  # fmt: skip
