@@ -243,6 +243,23 @@ def common_machine(reports: Mapping[str, Any]) -> dict[str, Any]:
     return next(iter(machines.values()))
 
 
+def our_xla_cpu_flags() -> list[str]:
+    """The XLA:CPU flags our measured processes compile with (`runtime.XLA_CPU_FLAGS`, which
+    the CLI and `setup_process` add): a report records them as `xla_cpu_flags`."""
+    return list(runtime.XLA_CPU_FLAGS)
+
+
+def common_xla_cpu_flags(reports: Mapping[str, Any]) -> list[str] | None:
+    """The `xla_cpu_flags` every report in `reports` (name -> report) compiled our runs
+    with; None for reports from before they were recorded. A ValueError if they differ: the
+    flags choose the dots' kernels, so such reports timed (and trained) different programs."""
+    seen = {name: report.get("xla_cpu_flags") for name, report in reports.items()}
+    if len({json.dumps(flags) for flags in seen.values()}) > 1:
+        listed = "; ".join(f"{n}: {' '.join(f) if f else 'not recorded'}" for n, f in seen.items())
+        raise ValueError(f"the reports compiled our runs with different XLA:CPU flags: {listed}")
+    return next(iter(seen.values()))
+
+
 def write_json(report: Any, path: str, indent: int = 2) -> None:
     """Write `report` as JSON to `path` (through a temporary file, then a rename)."""
     write_atomic(path, json.dumps(report, indent=indent) + "\n")

@@ -69,9 +69,13 @@ OPTION_SETS: dict[str, dict[str, Any]] = {
     "legacy_emitters": {"xla_cpu_use_fusion_emitters": False},
     # LLVM's -O1 instead of -O2 for the kernels
     "llvm_o1": {"xla_backend_optimization_level": 1},
-    # XLA:CPU's own (Eigen) dots instead of YNNPACK's, XLA:CPU's default library for dots
-    # here: XLA_FLAGS=--xla_cpu_experimental_ynn_fusion_type= (an empty list)
+    # XLA:CPU's own (Eigen) dots instead of YNNPACK's (XLA_FLAGS=
+    # --xla_cpu_experimental_ynn_fusion_type=, an empty list). Measured here against
+    # YNNPACK, it then became the CLI's default (`runtime.XLA_CPU_FLAGS`): against today's
+    # default it compiles the same program.
     "eigen_dots": {"xla_cpu_experimental_ynn_fusion_type": ""},
+    # each dot through YNNPACK: XLA:CPU's own default, and the CLI's before the Eigen dots
+    "ynnpack_dots": {"xla_cpu_experimental_ynn_fusion_type": "LIBRARY_FUSION_TYPE_INDIVIDUAL_DOT"},
     # the dots through oneDNN instead of XLA:CPU's default library
     "onednn_dots": {
         "xla_cpu_use_onednn": True,

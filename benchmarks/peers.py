@@ -243,6 +243,7 @@ def pool(reports: dict[str, dict[str, Any]]) -> dict[str, Any]:
     if not passes:
         raise ValueError("no report has a complete repeat of the five 1-seed rows")
     machine = _common.common_machine(reports)
+    xla_cpu_flags = _common.common_xla_cpu_flags(reports)
     per_pass = []
     for name, k, mine in passes:
         td3 = mine[OURS_TD3]
@@ -261,6 +262,7 @@ def pool(reports: dict[str, dict[str, Any]]) -> dict[str, Any]:
     return {
         "benchmark": "peers_pool",
         "machine": machine,
+        "xla_cpu_flags": xla_cpu_flags,
         "passes": per_pass,
         "medians": medians,
         "medians_ci95": intervals,
@@ -314,6 +316,7 @@ def main() -> None:
         "total_steps": steps,
         "sb3_torch_threads": sb3_threads,
         "machine": machine_info(),
+        "xla_cpu_flags": _common.our_xla_cpu_flags(),
         "rows": [],
         "ratios_ours_over_peer": {},
         "seed_scaling": [],

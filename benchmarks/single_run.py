@@ -12,8 +12,11 @@ peers' comparison (`issue 11`). Settings:
 - `one_device`: the default with `JAX_NUM_CPU_DEVICES=1` (one XLA device for the process);
 - `no_eigen_threads`: the default with XLA's multi-threaded Eigen matmuls off
   (`--xla_cpu_multi_thread_eigen=false`), to see whether one run already uses both cores;
-- `eigen_dots`: the default with XLA:CPU's own (Eigen) dots instead of YNNPACK's
-  (`--xla_cpu_experimental_ynn_fusion_type=`, an empty list).
+- `eigen_dots`: XLA:CPU's own (Eigen) dots instead of YNNPACK's
+  (`--xla_cpu_experimental_ynn_fusion_type=`, an empty list); the CLI's default since
+  it joined `runtime.XLA_CPU_FLAGS`, so now the same program as `default`;
+- `ynnpack_dots`: the dots through YNNPACK, XLA:CPU's own default and the CLI's before
+  (`--xla_cpu_experimental_ynn_fusion_type=LIBRARY_FUSION_TYPE_INDIVIDUAL_DOT`).
 
 `--repeats N` runs the settings in turn N times (A B A B …), so that a drift of a shared
 machine hits every setting alike. `paired` then sets each setting against the first one
@@ -58,6 +61,10 @@ SETTINGS: dict[str, tuple[list[str], dict[str, str]]] = {
     "one_device": ([], {"JAX_NUM_CPU_DEVICES": "1"}),
     "no_eigen_threads": ([], {"XLA_FLAGS": "--xla_cpu_multi_thread_eigen=false"}),
     "eigen_dots": ([], {"XLA_FLAGS": "--xla_cpu_experimental_ynn_fusion_type="}),
+    "ynnpack_dots": (
+        [],
+        {"XLA_FLAGS": "--xla_cpu_experimental_ynn_fusion_type=LIBRARY_FUSION_TYPE_INDIVIDUAL_DOT"},
+    ),
 }
 
 
@@ -161,6 +168,7 @@ def pool(reports: dict[str, dict[str, Any]], settings: Sequence[str]) -> dict[st
             f"the reports measured different setups (total_steps, eval_every): {sorted(setups)}"
         )
     machine = _common.common_machine(reports)
+    xla_cpu_flags = _common.common_xla_cpu_flags(reports)
     total_steps, eval_every = setups.pop()
     return {
         "benchmark": "single_run_pool",
@@ -168,6 +176,7 @@ def pool(reports: dict[str, dict[str, Any]], settings: Sequence[str]) -> dict[st
         "total_steps": total_steps,
         "eval_every": eval_every,
         "machine": machine,
+        "xla_cpu_flags": xla_cpu_flags,
         "paired": paired(rows, settings),
     }
 
@@ -211,6 +220,7 @@ def main() -> None:
         "total_steps": args.total_steps,
         "eval_every": args.eval_every,
         "machine": machine_info(),
+        "xla_cpu_flags": _common.our_xla_cpu_flags(),
         "rows": rows,
         "paired": paired(rows, settings),
     }

@@ -123,6 +123,7 @@ def pool(reports: dict[str, dict[str, Any]]) -> dict[str, Any]:
     if len(configs) > 1:
         raise ValueError(f"the reports measured different setups: {sorted(configs)}")
     machine = _common.common_machine(reports)
+    xla_cpu_flags = _common.common_xla_cpu_flags(reports)
     rounds: dict[tuple[str, int], list[float]] = {}
     per_report: dict[tuple[str, int], dict[str, float]] = {}
     for name, report in reports.items():
@@ -150,6 +151,7 @@ def pool(reports: dict[str, dict[str, Any]]) -> dict[str, Any]:
         "benchmark": "throughput_pool",
         "config": json.loads(configs.pop()),
         "machine": machine,
+        "xla_cpu_flags": xla_cpu_flags,
         "pooled": pooled,
     }
 
@@ -207,6 +209,7 @@ def main() -> None:
             )
     report = {
         "machine": machine_info(),
+        "xla_cpu_flags": _common.our_xla_cpu_flags(),
         "config": {
             "env": args.env,
             "steps": args.steps,

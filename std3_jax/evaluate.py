@@ -124,6 +124,7 @@ def _main(args: argparse.Namespace) -> int:
     from std3_jax.rundir import RunDir
     from std3_jax.trainer import make_env
 
+    runtime.use_xla_cpu_flags()  # the XLA:CPU options training's evaluations compiled with
     runtime.enable_compilation_cache()
     spec = RunDir(args.run_dir).read_spec()
     variant, seed = choose_run(spec, args.variant, args.seed)

@@ -77,8 +77,9 @@ def library_versions() -> dict[str, str | None]:
 
 
 def machine_info() -> dict[str, Any]:
-    """CPU (name, `cpu_identity`), core count, OS, Python and JAX versions, the JAX devices
-    and the current load."""
+    """CPU (name, `cpu_identity`), core count, OS, Python and JAX versions, the JAX devices,
+    the `XLA_FLAGS` the process compiles with (they choose the dots' kernels, hence the last
+    bits of a run) and the current load."""
     cpuinfo = _read_cpuinfo()
     return {
         "processor": cpu_model(cpuinfo),
@@ -89,5 +90,6 @@ def machine_info() -> dict[str, Any]:
         "python": platform.python_version(),
         "jax": jax.__version__,
         "jax_devices": [str(d) for d in jax.devices()],
+        "xla_flags": os.environ.get("XLA_FLAGS"),
         "load_average_1min": round(os.getloadavg()[0], 2) if hasattr(os, "getloadavg") else None,
     }

@@ -49,12 +49,19 @@ def use_all_cores() -> None:
             jax.config.update("jax_num_cpu_devices", max(1, os.cpu_count() or 1))
 
 
-# XLA:CPU options the CLI and the benchmarks compile with. Region analysis lets copy
-# insertion see that a loop body's gathers from the replay buffer read it before the
-# buffer insert writes it in place: without it XLA copies each buffer field it both reads
-# and writes in a step (here 2 × 4 MB per env step at a buffer of 2e5 transitions). The
-# compiled programs compute the same values bit for bit (`benchmarks/copy_insertion.py`).
-XLA_CPU_FLAGS = ("--xla_cpu_copy_insertion_use_region_analysis=true",)
+# XLA:CPU options the CLIs and the benchmarks compile with.
+# - Region analysis lets copy insertion see that a loop body's gathers from the replay
+#   buffer read it before the buffer insert writes it in place: without it XLA copies each
+#   buffer field it both reads and writes in a step (here 2 × 4 MB per env step at a buffer
+#   of 2e5 transitions). It changes no bit (`benchmarks/copy_insertion.py`).
+# - An empty YNNPACK fusion list leaves the dots to XLA:CPU's own (Eigen) kernels instead
+#   of YNNPACK's: at our layer sizes they compile faster and train 5-9 % faster
+#   (`benchmarks/compile_time.py --options eigen_dots`, docs/performance.md). They round
+#   differently, so runs differ in their last bits from runs compiled without it.
+XLA_CPU_FLAGS = (
+    "--xla_cpu_copy_insertion_use_region_analysis=true",
+    "--xla_cpu_experimental_ynn_fusion_type=",
+)
 
 
 def use_xla_cpu_flags() -> None:

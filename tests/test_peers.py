@@ -110,6 +110,20 @@ def test_pool_takes_every_complete_repeat_as_a_pass_and_the_median_over_them(tmp
     on_another_box = {**first, "machine": {"processor": "Intel(R) Xeon(R) Processor"}}
     with pytest.raises(ValueError, match="different machines"):
         peers.pool({"a.json": first, "x.json": on_another_box})
+    # The XLA:CPU flags choose the dots' kernels: passes of other flags make no median, and a
+    # report from before they were recorded pools only with its kind.
+    eigen = ["--xla_cpu_experimental_ynn_fusion_type="]
+    ynnpack = ["--xla_cpu_experimental_ynn_fusion_type=LIBRARY_FUSION_TYPE_INDIVIDUAL_DOT"]
+    with pytest.raises(ValueError, match="different XLA:CPU flags: a.json: not recorded; x.json"):
+        peers.pool({"a.json": first, "x.json": {**first, "xla_cpu_flags": eigen}})
+    with pytest.raises(ValueError, match="different XLA:CPU flags"):
+        peers.pool(
+            {"a": {**first, "xla_cpu_flags": ynnpack}, "b": {**first, "xla_cpu_flags": eigen}}
+        )
+    same = peers.pool(
+        {"a": {**first, "xla_cpu_flags": eigen}, "b": {**first, "xla_cpu_flags": eigen}}
+    )
+    assert same["xla_cpu_flags"] == eigen and result["xla_cpu_flags"] is None
     throughput_report = {"config": {}, "results": [{"variant": "td3", "seeds": 1}]}
     no_wall = {"rows": [{k: v for k, v in _row("rejax", 1).items() if k != "wall_s"}]}
     bad_scaling = {**first, "seed_scaling": [{"peer": "rejax", "seeds": 4}]}
@@ -152,8 +166,9 @@ def test_scaling_repeats_alternate_the_scaling_rows_and_pool_with_their_pairs(
     four = report["scaling_ratios"]["4 seeds"]
     assert four["wall_per_repeat"] == [2.0, 1.5] and four["wall"] == 1.75
     assert four["wall_ci95"] == [1.5, 2.0]
-    old = {  # an earlier report on this machine, from before rows were numbered
+    old = {  # an earlier report on this machine and flags, from before rows were numbered
         "machine": report["machine"],
+        "xla_cpu_flags": report["xla_cpu_flags"],
         "rows": _pass(10.0, 100.0, 0),
         "seed_scaling": [_row("rejax", 4), _row("std3-jax td3", 4)],
     }

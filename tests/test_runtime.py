@@ -80,15 +80,20 @@ def test_run_log_and_progress_bar_say_what_ran_where_and_how_fast(tmp_path, caps
 
 
 REGION_FLAG = "--xla_cpu_copy_insertion_use_region_analysis"
+DOTS_FLAG = "--xla_cpu_experimental_ynn_fusion_type"
+# XLA:CPU's own default: each dot handed to YNNPACK (the same bits as an unset flag).
+YNNPACK_DOTS = f"{DOTS_FLAG}=LIBRARY_FUSION_TYPE_INDIVIDUAL_DOT"
+OURS = f"{REGION_FLAG}=true {DOTS_FLAG}="
 
 
 @pytest.mark.parametrize(
     ("before", "after"),
     [
-        (None, f"{REGION_FLAG}=true"),
-        ("--xla_foo=1", f"--xla_foo=1 {REGION_FLAG}=true"),
-        (f"{REGION_FLAG}=false", f"{REGION_FLAG}=false"),  # the user's choice stands
-        (f"--xla_foo=1 {REGION_FLAG}=true", f"--xla_foo=1 {REGION_FLAG}=true"),  # not twice
+        (None, OURS),
+        ("--xla_foo=1", f"--xla_foo=1 {OURS}"),
+        (f"{REGION_FLAG}=false", f"{REGION_FLAG}=false {DOTS_FLAG}="),  # the user's choice stands
+        (YNNPACK_DOTS, f"{YNNPACK_DOTS} {REGION_FLAG}=true"),
+        (f"--xla_foo=1 {OURS}", f"--xla_foo=1 {OURS}"),  # not twice
     ],
 )
 def test_use_xla_cpu_flags_adds_what_the_environment_does_not_set(monkeypatch, before, after):
@@ -122,7 +127,8 @@ compiled = chunk.lower(state).compile()
 copies = buffer_copies(compiled.as_text(), config.buffer_size)
 leaves = jax.tree.leaves(compiled(state))
 digest = hashlib.sha256(b"".join(np.asarray(x).tobytes() for x in leaves)).hexdigest()
-print(json.dumps({"copies": copies, "state": digest}))
+ynnpack = "ynn_fusion" in compiled.as_text()
+print(json.dumps({"copies": copies, "state": digest, "ynnpack": ynnpack}))
 """
 
 
@@ -146,3 +152,14 @@ def test_region_analysis_removes_the_per_step_buffer_copies_and_changes_no_bit()
     assert default["copies"] > 0
     assert ours["copies"] == 0
     assert ours["state"] == default["state"]
+
+
+def test_the_dots_run_on_xla_s_own_kernels_unless_the_user_asks_for_ynnpack():
+    """The CLI's flags leave every dot of the training chunk to XLA:CPU's Eigen kernels;
+    a user's `XLA_FLAGS` naming YNNPACK's dots stands, and rounds differently."""
+    ours = _chunk_in_fresh_process(None)
+    ynnpack = _chunk_in_fresh_process(YNNPACK_DOTS)
+    assert not ours["ynnpack"]
+    assert ynnpack["ynnpack"]
+    assert ynnpack["copies"] == ours["copies"] == 0
+    assert ynnpack["state"] != ours["state"]
