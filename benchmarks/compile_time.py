@@ -14,7 +14,9 @@ with LLVM).
 Part 2, the options (`--options`, each a set of XLA debug options given to
 `.compile(compiler_options=…)`). For each set it compiles the vmapped `train_chunk` of
 `--steps` env steps of `--runs` runs (1: the peers' run; 3: a device's share of the
-README's run) with the set and without it. It checks whether one chunk from the
+README's run) with the set and without it, each twice in the order A B B A after an
+untimed warm-up compile (a process's first compile is 1.5-4 s slower, which once made the
+second side look faster), and gives the mean of each. It checks whether one chunk from the
 same state ends in the same actor parameters, bit for bit, or else gives the largest
 difference. It then times `--rounds` chunks of each in turn (ABAB…, then BABA…), so that
 a drift of a shared machine hits both alike, and gives the median of the per-round time
@@ -179,8 +181,8 @@ def measure_options(
     runs: int = 1,
 ) -> list[dict[str, Any]]:
     """Part 2: per option set, its compile of the vmapped `train_chunk` of `runs` runs
-    against the default one (compiled once, first), one chunk's parameters against the
-    default's, and `rounds` paired chunk times."""
+    against the default one (the mean of two compiles each, after a warm-up compile), one
+    chunk's parameters against the default's, and `rounds` paired chunk times."""
     chunk_trainer = trainer.make_train(config)
     keys, hparams = _common.run_inputs(config, variant, runs)
     init = jax.jit(jax.vmap(chunk_trainer.init))
@@ -189,16 +191,29 @@ def measure_options(
     def compiled_with(options: dict[str, Any]) -> tuple[Any, float, float]:
         state = init(keys, hparams)
         start, cpu = time.perf_counter(), _cpu_s()
-        program = chunk.lower(state).compile(compiler_options=options or None)
+        program = chunk.lower(state).compile(compiler_options=options)
         return program, time.perf_counter() - start, _cpu_s() - cpu
 
-    # Compiled once: JAX would hand a second compile of the same program its cached one.
-    default, default_s, default_cpu_s = compiled_with({})
+    # A process's first compile pays for warming the compiler up (about 1.5-4 s here): one
+    # compile first, untimed, then each side twice in the order A B B A. The default is
+    # compiled with the CLI's own region-analysis flag given again, which `setup_process`
+    # already set: the same program, and a real compile, where `None` would get JAX's cached
+    # one the second time.
+    default_options = {"xla_cpu_copy_insertion_use_region_analysis": True}
+    compiled_with(default_options)
     rows = []
     for name, options in option_sets.items():
-        programs = {"default": default}
-        compile_s, compile_cpu_s = {"default": default_s}, {"default": default_cpu_s}
-        programs[name], compile_s[name], compile_cpu_s[name] = compiled_with(options)
+        programs: dict[str, Any] = {}
+        walls: dict[str, list[float]] = {"default": [], name: []}
+        cpus: dict[str, list[float]] = {"default": [], name: []}
+        for side in ("default", name, name, "default"):
+            side_options = default_options if side == "default" else options
+            program, wall_s, cpu_s = compiled_with(side_options)
+            programs.setdefault(side, program)
+            walls[side].append(wall_s)
+            cpus[side].append(cpu_s)
+        compile_s = {side: statistics.fmean(w) for side, w in walls.items()}
+        compile_cpu_s = {side: statistics.fmean(c) for side, c in cpus.items()}
         params = {
             side: jax.tree.leaves(jax.device_get(program(init(keys, hparams))[0].actor_params))
             for side, program in programs.items()
@@ -218,6 +233,7 @@ def measure_options(
                 "compiler_options": options,
                 "compile_s": {side: round(s, 3) for side, s in compile_s.items()},
                 "compile_cpu_s": {side: round(s, 3) for side, s in compile_cpu_s.items()},
+                "compile_s_each": {side: [round(w, 3) for w in ws] for side, ws in walls.items()},
                 "same_parameters_after_a_chunk": difference == 0.0,
                 "largest_parameter_difference": difference,
                 "env_steps_per_s": {

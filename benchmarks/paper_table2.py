@@ -350,14 +350,16 @@ def relative_cells(env_summary: Mapping[str, Any]) -> dict[str, dict[str, tuple[
     }
 
 
-_MACHINE_FIELDS = ("processor", "cpu_id", "simd", "machine", "platform", "jax")
+_MACHINE_FIELDS = ("processor", "cpu_id", "simd", "machine", "platform", "jax", "xla_flags")
 
 
 def _same_machine(first: Mapping[str, Any] | None, here: Mapping[str, Any] | None) -> bool:
     """Whether two groups' timings name one machine, whose programs round alike: the same CPU
-    (name, family/model/stepping, SIMD extensions: `machine.cpu_identity`), platform and JAX.
-    Timings from before the CPU's identity was recorded cannot tell two CPUs of one name
-    apart (a masked "AMD EPYC" with AVX-512 or without), so they never count as the same."""
+    (name, family/model/stepping, SIMD extensions: `machine.cpu_identity`), platform, JAX
+    and `XLA_FLAGS` (they choose the dots' kernels; timings from before they were recorded
+    compiled with YNNPACK's dots). Timings from before the CPU's identity was recorded cannot
+    tell two CPUs of one name apart (a masked "AMD EPYC" with AVX-512 or without), so they
+    never count as the same."""
     a, b = (first or {}).get("machine"), (here or {}).get("machine")
     if not a or not b or a.get("cpu_id") is None or b.get("cpu_id") is None:
         return False

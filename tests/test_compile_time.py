@@ -25,7 +25,11 @@ def test_each_program_is_compiled_and_counted():
 def test_an_option_set_is_paired_with_the_default_round_by_round():
     no_options = {"no_options": {}, "again": {}}  # the default program against itself
     row, again = compile_time.measure_options(TINY, "td3", no_options, rounds=3)
-    assert again["compile_s"]["default"] == row["compile_s"]["default"] > 0  # compiled once
+    for measured in (row, again):  # each side compiled twice (A B B A), after a warm-up
+        each = measured["compile_s_each"]
+        assert len(each["default"]) == len(each[measured["options"]]) == 2
+        assert min(each["default"]) <= measured["compile_s"]["default"] <= max(each["default"])
+        assert min(each["default"]) > 0
     assert row["same_parameters_after_a_chunk"] and row["largest_parameter_difference"] == 0
     per_round = row["chunk_time_over_default_per_round"]
     assert len(per_round) == 3 and row["chunk_time_over_default"] == sorted(per_round)[1]

@@ -302,6 +302,10 @@ def test_groups_count_as_one_machine_only_when_the_cpu_identity_says_so():
     assert not t2._same_machine(timing(ZEN3), timing(ZEN4))  # AVX-512 rounds differently
     assert not t2._same_machine(timing(None), timing(ZEN3))  # a record from before cpu_id
     assert not t2._same_machine(None, timing(ZEN3))
+    eigen = timing(ZEN3)
+    eigen["machine"]["xla_flags"] = "--xla_cpu_experimental_ynn_fusion_type="
+    assert not t2._same_machine(timing(ZEN3), eigen)  # recorded before the flags: YNNPACK's dots
+    assert t2._same_machine(eigen, {"machine": dict(eigen["machine"])})
     names = t2._machine_names({"group1": timing(None), "group2": timing(ZEN4)})
     assert names["group1"].startswith("AMD EPYC, cpu_id not recorded")
     assert "AuthenticAMD 25/17/1, sse4_2 avx avx2 fma avx512f avx512bw" in names["group2"]
