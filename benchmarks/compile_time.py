@@ -190,16 +190,15 @@ def measure_options(
 
     def compiled_with(options: dict[str, Any]) -> tuple[Any, float, float]:
         state = init(keys, hparams)
+        lowered = chunk.lower(state)
+        jax.clear_caches()  # a real compile each time, not JAX's executable of the last one
         start, cpu = time.perf_counter(), _cpu_s()
-        program = chunk.lower(state).compile(compiler_options=options)
+        program = lowered.compile(compiler_options=options or None)
         return program, time.perf_counter() - start, _cpu_s() - cpu
 
     # A process's first compile pays for warming the compiler up (about 1.5-4 s here): one
-    # compile first, untimed, then each side twice in the order A B B A. The default is
-    # compiled with the CLI's own region-analysis flag given again, which `setup_process`
-    # already set: the same program, and a real compile, where `None` would get JAX's cached
-    # one the second time.
-    default_options = {"xla_cpu_copy_insertion_use_region_analysis": True}
+    # compile first, untimed, then each side twice in the order A B B A.
+    default_options: dict[str, Any] = {}
     compiled_with(default_options)
     rows = []
     for name, options in option_sets.items():

@@ -29,7 +29,7 @@ def test_an_option_set_is_paired_with_the_default_round_by_round():
         each = measured["compile_s_each"]
         assert len(each["default"]) == len(each[measured["options"]]) == 2
         assert min(each["default"]) <= measured["compile_s"]["default"] <= max(each["default"])
-        assert min(each["default"]) > 0
+        assert min(each["default"]) > 0.01  # compiled each time, not taken from a cache
     assert row["same_parameters_after_a_chunk"] and row["largest_parameter_difference"] == 0
     per_round = row["chunk_time_over_default_per_round"]
     assert len(per_round) == 3 and row["chunk_time_over_default"] == sorted(per_round)[1]
