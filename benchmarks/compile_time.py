@@ -198,16 +198,14 @@ def measure_options(
 
     # A process's first compile pays for warming the compiler up (about 1.5-4 s here): one
     # compile first, untimed, then each side twice in the order A B B A.
-    default_options: dict[str, Any] = {}
-    compiled_with(default_options)
+    compiled_with({})
     rows = []
     for name, options in option_sets.items():
         programs: dict[str, Any] = {}
         walls: dict[str, list[float]] = {"default": [], name: []}
         cpus: dict[str, list[float]] = {"default": [], name: []}
         for side in ("default", name, name, "default"):
-            side_options = default_options if side == "default" else options
-            program, wall_s, cpu_s = compiled_with(side_options)
+            program, wall_s, cpu_s = compiled_with({} if side == "default" else options)
             programs.setdefault(side, program)
             walls[side].append(wall_s)
             cpus[side].append(cpu_s)

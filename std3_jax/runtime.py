@@ -55,8 +55,8 @@ def use_all_cores() -> None:
 #   buffer field it both reads and writes in a step (here 2 × 4 MB per env step at a buffer
 #   of 2e5 transitions). It changes no bit (`benchmarks/copy_insertion.py`).
 # - An empty YNNPACK fusion list leaves the dots to XLA:CPU's own (Eigen) kernels instead
-#   of YNNPACK's: at our layer sizes they compile faster and train 5-9 % faster
-#   (`benchmarks/compile_time.py --options eigen_dots`, docs/performance.md). They round
+#   of YNNPACK's: at our layer sizes they train 4-9 % faster and compile as fast
+#   (`benchmarks/compile_time.py --options ynnpack_dots`, docs/performance.md). They round
 #   differently, so runs differ in their last bits from runs compiled without it.
 XLA_CPU_FLAGS = (
     "--xla_cpu_copy_insertion_use_region_analysis=true",
