@@ -188,10 +188,13 @@ def measure_options(
     init = jax.jit(jax.vmap(chunk_trainer.init))
     chunk = jax.jit(jax.vmap(chunk_trainer.train_chunk), donate_argnums=0)
 
+    state = init(keys, hparams)  # only its shapes matter to the lowering: made once
+
     def compiled_with(options: dict[str, Any]) -> tuple[Any, float, float]:
-        state = init(keys, hparams)
+        # A fresh lowering and cleared caches: a real compile each time (a `Lowered`
+        # compiled again, or JAX's caches, hand back the executable of the last one).
         lowered = chunk.lower(state)
-        jax.clear_caches()  # a real compile each time, not JAX's executable of the last one
+        jax.clear_caches()
         start, cpu = time.perf_counter(), _cpu_s()
         program = lowered.compile(compiler_options=options or None)
         return program, time.perf_counter() - start, _cpu_s() - cpu
