@@ -29,8 +29,13 @@ one XLA device:
 
 Prints one JSON document.
 
-The update, the training chunk and the matmul program are timed in turn, `--rounds`
-times, and each keeps its best time (`interleaved_best_s`).
+The programs are timed in turn, `--rounds` times (`interleaved_times_s`: the update, then
+the matmul program, the training chunk, the optimizer and the square matmul), and each
+figure above is from each program's best time. `update_fraction_paired` is the other
+reading of `update_fraction`: the limit's time over the update's round by round (the two
+are timed next to each other), its median and range over the rounds (`paired_fraction`),
+which a slow drift of the machine moves less than the ratio of two best times.
+`round_times_s` keeps every timed call.
 
     python -m benchmarks.roofline [--batch-sizes 100,256] [--blocks 200] [--rounds 7]
 """
@@ -38,6 +43,7 @@ times, and each keeps its best time (`interleaved_best_s`).
 from __future__ import annotations
 
 import argparse
+import statistics
 import time
 from collections.abc import Callable, Sequence
 from typing import Any
@@ -176,26 +182,41 @@ def optimizer_program(setup: trainer.TrainSetup, state: trainer.TrainState, bloc
 Program = tuple[Any, tuple[Any, ...], Callable[[Any, tuple[Any, ...]], tuple[Any, ...]] | None]
 
 
-def interleaved_best_s(programs: Sequence[Program], rounds: int) -> list[float]:
-    """The best of `rounds` wall times of each jitted `(fn, args, next_args)`, compile and
+def interleaved_times_s(programs: Sequence[Program], rounds: int) -> list[list[float]]:
+    """Each jitted `(fn, args, next_args)`'s wall time in each of `rounds` rounds, compile and
     a warm-up call excluded, timed in turn within each round (A, B, C, A, B, C, …), so that
-    a burst of load on a shared machine slows every program alike instead of one; the best
-    time is the least disturbed. `next_args(output, args)` gives a program's next arguments
-    (required where it donates them)."""
-    compiled, states, best = [], [], []
+    a burst of load on a shared machine slows every program alike instead of one, and
+    programs timed next to each other in a round can be compared round by round.
+    `next_args(output, args)` gives a program's next arguments (required where it donates
+    them). Returns [program][round]."""
+    compiled, states = [], []
+    times: list[list[float]] = [[] for _ in programs]
     for fn, args, _ in programs:
         compiled.append(fn.lower(*args).compile())
         states.append((jax.block_until_ready(compiled[-1](*args)), args))
-        best.append(float("inf"))
     for _ in range(rounds):
         for i, (_, _, next_args) in enumerate(programs):
             output, args = states[i]
             args = next_args(output, args) if next_args is not None else args
             start = time.perf_counter()
             output = jax.block_until_ready(compiled[i](*args))
-            best[i] = min(best[i], time.perf_counter() - start)
+            times[i].append(time.perf_counter() - start)
             states[i] = (output, args)
-    return best
+    return times
+
+
+def paired_fraction(limit_s: Sequence[float], update_s: Sequence[float]) -> dict[str, float]:
+    """The update's fraction of the limit round by round (the limit's time over the
+    update's, the same FLOPs in each), from programs timed next to each other: its median
+    and range over the rounds. A slow drift of the machine (minutes) moves both times of a
+    round alike, and cancels in their ratio, where the best of each may come from
+    different minutes."""
+    ratios = sorted(limit / update for limit, update in zip(limit_s, update_s, strict=True))
+    return {
+        "median": round(statistics.median(ratios), 3),
+        "min": round(ratios[0], 3),
+        "max": round(ratios[-1], 3),
+    }
 
 
 def _xla_flops(fn: Any, *args: Any) -> float:
@@ -239,16 +260,18 @@ def measure(config: TrainConfig, variant: str, blocks: int, rounds: int) -> dict
     optimizer, optimizer_args = optimizer_program(setup, state, blocks)
     # The chunk starts from its own copy of the state: the update program donates its one.
     chunk_state = jax.tree.map(jnp.copy, state)
-    update_s, step_s, limit_s, optimizer_s, square_s = interleaved_best_s(
+    # The limit is timed right after the update in each round, for `paired_fraction`.
+    times = interleaved_times_s(
         [
             (scanned, (state,), lambda o, _: (o,)),
-            (chunk, (chunk_state,), lambda o, _: (o,)),
             (program, args, None),
+            (chunk, (chunk_state,), lambda o, _: (o,)),
             (optimizer, optimizer_args, lambda o, _: (o,)),
             (square_program, square_args, None),
         ],
         rounds,
     )
+    update_s, limit_s, step_s, optimizer_s, square_s = (min(t) for t in times)
     update_s /= blocks
     step_s /= config.eval_every  # per env step = per critic update
     limit_rate = useful * blocks / limit_s
@@ -268,6 +291,7 @@ def measure(config: TrainConfig, variant: str, blocks: int, rounds: int) -> dict
         "limit_fraction_of_square": round(limit_rate / square_rate, 3),
         "update_gflops": round(update_rate / 1e9, 2),
         "update_fraction": round(update_rate / limit_rate, 3),
+        "update_fraction_paired": paired_fraction(times[1], times[0]),
         "training_gflops": round(training_rate / 1e9, 2),
         "training_fraction": round(training_rate / limit_rate, 3),
         "optimizer_block_ms": round(optimizer_s / blocks * 1e3, 3),
@@ -275,6 +299,12 @@ def measure(config: TrainConfig, variant: str, blocks: int, rounds: int) -> dict
         "update_fraction_with_optimizer": round(update_rate / with_optimizer_rate, 3),
         "update_block_ms": round(update_s * 1e3, 3),
         "env_step_ms": round(step_s * 1e3, 3),
+        "round_times_s": {
+            name: program_times
+            for name, program_times in zip(
+                ("update", "limit", "chunk", "optimizer", "square"), times, strict=True
+            )
+        },
     }
 
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+import pytest
 
 from benchmarks import roofline
 from std3_jax.config import TrainConfig
@@ -45,13 +46,25 @@ def test_square_matmul_rounds_the_cube_root_of_half_the_flops():
     assert roofline.square_matmul(1.0) == (1, 1, 1)
 
 
-def test_interleaved_best_s_threads_donated_state_and_keeps_the_best():
+def test_interleaved_times_s_threads_donated_state_and_times_every_round():
     step = jax.jit(lambda x: x + 1.0, donate_argnums=0)
     plain = jax.jit(lambda x: x * 2.0)
-    times = roofline.interleaved_best_s(
+    times = roofline.interleaved_times_s(
         [(step, (jnp.zeros(3),), lambda o, _: (o,)), (plain, (jnp.ones(3),), None)], rounds=4
     )
-    assert len(times) == 2 and all(0.0 < t < 1.0 for t in times)
+    assert [len(t) for t in times] == [4, 4]
+    assert all(0.0 < t < 1.0 for program in times for t in program)
+
+
+def test_paired_fraction_is_the_median_of_the_rounds_ratios():
+    # Round by round the limit's time over the update's: 0.8, 0.9, 0.5 (a disturbed update).
+    paired = roofline.paired_fraction([0.8, 1.8, 0.5], [1.0, 2.0, 1.0])
+    assert paired == {"median": 0.8, "min": 0.5, "max": 0.9}
+    # A machine twice as slow in one round moves both of its times, not the ratio; the
+    # ratio of the two best times (0.4 / 0.5 = 0.8 here) mixes rounds.
+    assert roofline.paired_fraction([0.4, 1.6], [0.5, 2.0])["median"] == 0.8
+    with pytest.raises(ValueError):
+        roofline.paired_fraction([0.5, 0.6], [1.0])
 
 
 def test_tiny_measurement_counts_no_more_than_xla():
@@ -61,6 +74,12 @@ def test_tiny_measurement_counts_no_more_than_xla():
     assert row["useful_flops"] <= row["xla_flops"]
     assert row["useful_flops"] == roofline.flops(roofline.update_matmuls(TINY, 3, 1, variant))
     assert row["limit_gflops"] > 0 and row["update_fraction"] > 0 and row["env_step_ms"] > 0
+    # Every program timed in each round; the paired reading from the same calls.
+    times = row["round_times_s"]
+    assert [len(times[name]) for name in ("update", "limit", "chunk")] == [2, 2, 2]
+    paired = row["update_fraction_paired"]
+    assert paired == roofline.paired_fraction(times["limit"], times["update"])
+    assert paired["min"] <= paired["median"] <= paired["max"]
     # Adding the optimizer's time to the matmuls' can only lower the limit.
     assert 0 < row["limit_with_optimizer_gflops"] < row["limit_gflops"]
     assert row["update_fraction_with_optimizer"] > row["update_fraction"]
