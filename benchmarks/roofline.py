@@ -299,12 +299,9 @@ def measure(config: TrainConfig, variant: str, blocks: int, rounds: int) -> dict
         "update_fraction_with_optimizer": round(update_rate / with_optimizer_rate, 3),
         "update_block_ms": round(update_s * 1e3, 3),
         "env_step_ms": round(step_s * 1e3, 3),
-        "round_times_s": {
-            name: program_times
-            for name, program_times in zip(
-                ("update", "limit", "chunk", "optimizer", "square"), times, strict=True
-            )
-        },
+        "round_times_s": dict(
+            zip(("update", "limit", "chunk", "optimizer", "square"), times, strict=True)
+        ),
     }
 
 
