@@ -35,8 +35,9 @@ CPU in this process only, through JAX's internal `mlir.register_lowering`), chec
 two produce the same state bit for bit, profiles both, and then calls them in turn
 `--rounds` times: the median env-steps/s of each and the median of the paired ratios.
 
-The programs compile with the CLI's XLA:CPU flags (`runtime.XLA_CPU_FLAGS`); a flag in
-`XLA_FLAGS` takes precedence, e.g.
+The programs compile with the CLI's XLA:CPU flags (`runtime.xla_cpu_flags()`: those of
+`runtime.XLA_CPU_FLAGS` on the jaxlib series they were tested with, none on another); a
+flag in `XLA_FLAGS` takes precedence, e.g.
 `XLA_FLAGS=--xla_cpu_experimental_ynn_fusion_type=LIBRARY_FUSION_TYPE_INDIVIDUAL_DOT python -m
 benchmarks.op_profile` (dots on YNNPACK, the CLI's default before 2026-12-24).
 """

@@ -4,9 +4,9 @@ For td3, std3_s_fix and std3_c_fix at 1, 2 and 4 vmapped seeds on pendulum (or `
 paper's networks (400×300), batch 100 and buffer 2e5, on one XLA device and without the
 persistent compilation cache (so `compile_s` is a compile). Prints one JSON document.
 
-    python -m benchmarks.throughput [--steps 1000] [--repeats 2] [--seeds 1,2,4]
+    python -m benchmarks.throughput [--steps 1000] [--repeats 2] [--seeds 1,2,4] [--out FILE]
     python -m benchmarks.throughput --interleave [--repeats 9] ...
-    python -m benchmarks.throughput --pool A.json B.json ...
+    python -m benchmarks.throughput --pool A.json B.json ... [--out FILE]
     python benchmarks/throughput.py ...   # the same
 
 By default each variant's chunks are timed one variant after the other. `--interleave`
@@ -171,11 +171,12 @@ def main() -> None:
     parser.add_argument(
         "--pool", nargs="+", metavar="REPORT", help="pool --interleave reports; measure nothing"
     )
+    parser.add_argument("--out", default=None, help="also write the JSON report here")
     args = parser.parse_args()
     if args.pool:
         reports = _common.read_reports(parser, args.pool)
         try:
-            _common.emit_json(pool(reports), indent=1)
+            _common.emit_json(pool(reports), args.out, indent=1)
         except ValueError as err:
             parser.error(f"--pool: {err}")
         return
@@ -222,7 +223,7 @@ def main() -> None:
         },
         "results": results,
     }
-    _common.emit_json(report, indent=1)
+    _common.emit_json(report, args.out, indent=1)
 
 
 if __name__ == "__main__":

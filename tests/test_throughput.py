@@ -1,5 +1,6 @@
 """benchmarks/throughput.py --interleave: every variant's chunk timed in turn, each round."""
 
+import json
 import sys
 
 import pytest
@@ -95,3 +96,17 @@ def test_pool_refuses_reports_of_other_setups_or_without_rounds(monkeypatch, cap
         throughput.main()
     assert stop.value.code == 2
     assert "--pool: cannot read /nonexistent.json" in capsys.readouterr().err
+
+
+def test_pool_from_the_command_line_also_writes_out(tmp_path, monkeypatch, capsys):
+    reports = []
+    for name, overheads in (("a.json", [1.0, 5.0, 9.0]), ("b.json", [2.0, 30.0])):
+        reports.append(tmp_path / name)
+        reports[-1].write_text(json.dumps(_report(overheads)))
+    out = tmp_path / "pooled.json"
+    argv = ["throughput", "--pool", *map(str, reports), "--out", str(out)]
+    monkeypatch.setattr(sys, "argv", argv)
+    throughput.main()
+    written = json.loads(out.read_text())
+    assert written == json.loads(capsys.readouterr().out)
+    assert written["pooled"][0]["overhead_vs_td3_pct"] == 5.0
