@@ -16,7 +16,14 @@ peers' comparison (`issue 11`). Settings:
   (`--xla_cpu_experimental_ynn_fusion_type=`, an empty list); the CLI's default since
   it joined `runtime.XLA_CPU_FLAGS`, so now the same program as `default`;
 - `ynnpack_dots`: the dots through YNNPACK, XLA:CPU's own default and the CLI's before
-  (`--xla_cpu_experimental_ynn_fusion_type=LIBRARY_FUSION_TYPE_INDIVIDUAL_DOT`).
+  (`--xla_cpu_experimental_ynn_fusion_type=LIBRARY_FUSION_TYPE_INDIVIDUAL_DOT`);
+- `multi_output_fusion`: the default with XLA:CPU's multi-output fusion pass on
+  (`--xla_backend_extra_options=xla_cpu_use_multi_output_fusion`), off by default: sibling
+  elementwise loops (an Adam step's moments and parameters) fused into one;
+- `small_while_calls`: the default with XLA:CPU's small while loops hoisted into one
+  compiled kernel each up to 64 KiB of bytes accessed
+  (`--xla_backend_extra_options=xla_cpu_small_while_loop_byte_threshold=65536`, 1 KiB by
+  default): threefry's rolled loops on a batch of random numbers, run op by op otherwise.
 
 `--repeats N` runs the settings in turn N times (A B A B …), so that a drift of a shared
 machine hits every setting alike. `paired` then sets each setting against the first one
@@ -64,6 +71,14 @@ SETTINGS: dict[str, tuple[list[str], dict[str, str]]] = {
     "ynnpack_dots": (
         [],
         {"XLA_FLAGS": "--xla_cpu_experimental_ynn_fusion_type=LIBRARY_FUSION_TYPE_INDIVIDUAL_DOT"},
+    ),
+    "multi_output_fusion": (
+        [],
+        {"XLA_FLAGS": "--xla_backend_extra_options=xla_cpu_use_multi_output_fusion"},
+    ),
+    "small_while_calls": (
+        [],
+        {"XLA_FLAGS": "--xla_backend_extra_options=xla_cpu_small_while_loop_byte_threshold=65536"},
     ),
 }
 
