@@ -33,9 +33,9 @@ The programs are timed in turn, `--rounds` times (`interleaved_times_s`: the upd
 the matmul program, the training chunk, the optimizer and the square matmul), and each
 figure above is from each program's best time. `update_fraction_paired` is the other
 reading of `update_fraction`: the limit's time over the update's round by round (the two
-are timed next to each other), its median and range over the rounds (`paired_fraction`),
-which a slow drift of the machine moves less than the ratio of two best times.
-`round_times_s` keeps every timed call.
+are timed next to each other), its median and range over the rounds (`paired_fraction`).
+A slow drift of the machine cancels in it; a disturbed call lowers its round's ratio, where
+the best times leave it out. `round_times_s` keeps every timed call.
 
     python -m benchmarks.roofline [--batch-sizes 100,256] [--blocks 200] [--rounds 7]
 """
@@ -209,8 +209,8 @@ def paired_fraction(limit_s: Sequence[float], update_s: Sequence[float]) -> dict
     """The update's fraction of the limit round by round (the limit's time over the
     update's, the same FLOPs in each), from programs timed next to each other: its median
     and range over the rounds. A slow drift of the machine (minutes) moves both times of a
-    round alike, and cancels in their ratio, where the best of each may come from
-    different minutes."""
+    round alike and cancels in their ratio, where the best of each may come from different
+    minutes; a call disturbed on its own lowers its round's ratio."""
     ratios = sorted(limit / update for limit, update in zip(limit_s, update_s, strict=True))
     return {
         "median": round(statistics.median(ratios), 3),

@@ -60,9 +60,12 @@ def test_paired_fraction_is_the_median_of_the_rounds_ratios():
     # Round by round the limit's time over the update's: 0.8, 0.9, 0.5 (a disturbed update).
     paired = roofline.paired_fraction([0.8, 1.8, 0.5], [1.0, 2.0, 1.0])
     assert paired == {"median": 0.8, "min": 0.5, "max": 0.9}
-    # A machine twice as slow in one round moves both of its times, not the ratio; the
-    # ratio of the two best times (0.4 / 0.5 = 0.8 here) mixes rounds.
-    assert roofline.paired_fraction([0.4, 1.6], [0.5, 2.0])["median"] == 0.8
+    # A round at half the machine's speed doubles both of its times, not their ratio.
+    assert roofline.paired_fraction([0.4, 0.8], [0.5, 1.0]) == {
+        "median": 0.8,
+        "min": 0.8,
+        "max": 0.8,
+    }
     with pytest.raises(ValueError):
         roofline.paired_fraction([0.5, 0.6], [1.0])
 
