@@ -12,6 +12,13 @@ one XLA device:
 - `limit_gflops`: the rate of a program of the same matmuls, the same shapes in the same
   order, and nothing else (`matmul_program`): the most the update could reach on this
   machine with XLA's matmuls.
+- `dataflow_gflops`: the rate of the same matmuls in the update's own dataflow
+  (`dataflow_program`: its networks as linear maps, their gradients by `jax.grad`, each
+  matmul waiting for what it waits for in the update, nothing else), and
+  `update_fraction_of_dataflow` the update's fraction of it. `matmul_program` lets XLA run
+  independent matmuls at once, which the update's dependencies may not allow; this one
+  reads the update's own weights and keeps its order, so it says whether the limit above
+  asks the update for more than its matmuls could give.
 - `square_gflops`: the rate of one square matmul of about the block's FLOPs
   (`square_matmul`, n×n by n×n), in the same kind of program: what this machine's matmuls
   reach on one large product. `limit_fraction_of_square` is the limit's share of it, the
@@ -30,12 +37,13 @@ one XLA device:
 Prints one JSON document.
 
 The programs are timed in turn, `--rounds` times (`interleaved_times_s`: the update, then
-the matmul program, the training chunk, the optimizer and the square matmul), and each
-figure above is from each program's best time. `update_fraction_paired` is the other
-reading of `update_fraction`: the limit's time over the update's round by round (the two
-are timed next to each other), its median and range over the rounds (`paired_fraction`).
-A slow drift of the machine cancels in it; a disturbed call lowers its round's ratio, where
-the best times leave it out. `round_times_s` keeps every timed call.
+the matmul program, the training chunk, the optimizer, the square matmul and the dataflow
+program), and each figure above is from each program's best time. `update_fraction_paired`
+is the other reading of `update_fraction`: the limit's time over the update's round by
+round (the two are timed next to each other), its median and range over the rounds
+(`paired_fraction`). A slow drift of the machine cancels in it; a disturbed call lowers
+its round's ratio, where the best times leave it out. `round_times_s` keeps every timed
+call.
 
     python -m benchmarks.roofline [--batch-sizes 100,256] [--blocks 200] [--rounds 7]
 """
@@ -140,6 +148,95 @@ def matmul_program(matmuls: Sequence[Matmul], blocks: int):
 
     fn = jax.jit(lambda c: jax.lax.scan(block, c, None, length=blocks)[0])
     return fn, (jnp.float32(0.0),)
+
+
+def dataflow_program(
+    config: TrainConfig, obs_size: int, action_size: int, variant: str, blocks: int
+):
+    """A jitted program of `blocks` × the matmuls of `update_matmuls` in the update block's
+    own dataflow: its networks as bias-free linear maps (the twin critics one `vmap`, as in
+    `TwinCritic`), their gradients by `jax.grad`, and nothing else of the update (no
+    activations, optimiser, sampling or target noise). `matmul_program` gives every matmul
+    its own operands, so XLA may run the independent ones at once; here a matmul waits for
+    what it waits for in the update: each critic update for the critic of the one before,
+    the actor's Q₁(s, μ(s)) for the last critic, the next block's targets for the actor
+    update. The chains start from the batches nudged by a scalar carried for each set of
+    parameters (critic, actor, targets); a gradient's first entry feeds it, so that XLA
+    keeps every matmul. Each loss is quadratic in its network's outputs and weighs them by
+    the batch's rewards: a linear map's input gradient does not need its forward pass
+    where the loss is linear, and a constant gradient XLA could fold into its matmul.
+    Returns (fn, args)."""
+    smoothing = uses_smoothing(parse_variants(variant))
+    rows = config.batch_size
+    actor_sizes = [obs_size, *config.actor_hidden, action_size]
+    critic_sizes = [obs_size + action_size, *config.critic_hidden, 1]
+
+    def layers(key: jax.Array, sizes: Sequence[int], lead: tuple[int, ...]) -> list[jax.Array]:
+        shapes = list(zip(sizes[:-1], sizes[1:]))
+        keys = jax.random.split(key, len(shapes))
+        return [
+            jax.random.normal(k, (*lead, n_in, n_out)) / n_in**0.5
+            for k, (n_in, n_out) in zip(keys, shapes, strict=True)
+        ]
+
+    def chain(weights: Sequence[jax.Array], x: jax.Array) -> jax.Array:
+        for w in weights:
+            x = x @ w
+        return x
+
+    def twin(weights: Sequence[jax.Array], x: jax.Array) -> jax.Array:  # [rows, 2]
+        return jax.vmap(chain, in_axes=(0, None), out_axes=-1)(weights, x)[..., 0, :]
+
+    keys = jax.random.split(jax.random.PRNGKey(0), 5 + config.policy_delay)
+    actor, target_actor = layers(keys[0], actor_sizes, ()), layers(keys[1], actor_sizes, ())
+    critic, target_critic = layers(keys[2], critic_sizes, (2,)), layers(keys[3], critic_sizes, (2,))
+    q1 = [jnp.copy(w[0]) for w in critic]  # Q₁'s own arrays: no slice inside the program
+
+    def batch(key: jax.Array) -> tuple[jax.Array, ...]:
+        k = jax.random.split(key, 4)
+        return (
+            jax.random.normal(k[0], (rows, obs_size)),
+            jax.random.normal(k[1], (rows, action_size)),
+            jax.random.normal(k[2], (rows, obs_size)),
+            jax.random.normal(k[3], (rows,)),
+        )
+
+    batches = [batch(k) for k in keys[4:]]
+
+    def first_entries(grads: Sequence[jax.Array]) -> jax.Array:
+        return sum(g[(0,) * g.ndim] for g in grads)
+
+    def critic_loss(weights: Sequence[jax.Array], inputs: jax.Array, target: jax.Array):
+        return jnp.sum(jnp.square(twin(weights, inputs) - target[:, None]))
+
+    def block(carry: jax.Array, _: None) -> tuple[jax.Array, None]:
+        critic_v, actor_v, target_v = carry[0], carry[1], carry[2]
+        for obs, action, next_obs, reward in batches[: config.policy_delay]:
+            next_obs = next_obs + target_v * 1e-30
+            next_action = chain(target_actor, next_obs)
+            next_q = jnp.min(twin(target_critic, jnp.concatenate([next_obs, next_action], -1)), -1)
+            target = jax.lax.stop_gradient(reward + next_q)
+            inputs = jnp.concatenate([obs, action], -1) + critic_v * 1e-30
+            critic_v = critic_v + first_entries(jax.grad(critic_loss)(critic, inputs, target))
+        obs, _, next_obs, reward = batches[-1]
+        actor_in = (jnp.concatenate([obs, next_obs]) if smoothing else obs) + actor_v * 1e-30
+        critic_obs = obs + critic_v * 1e-30
+
+        def actor_loss(weights: Sequence[jax.Array]) -> jax.Array:
+            both = chain(weights, actor_in)
+            action = both[:rows]
+            q = chain(q1, jnp.concatenate([critic_obs, action], -1))[:, 0]
+            loss = -jnp.sum(reward * jnp.square(q))
+            if smoothing:
+                loss = loss + jnp.sum(reward[:, None] * jnp.square(action - both[rows:]))
+            return loss
+
+        actor_v = actor_v + first_entries(jax.grad(actor_loss)(actor))
+        target_v = target_v + critic_v + actor_v  # the Polyak updates read both
+        return jnp.stack([critic_v, actor_v, target_v]), None
+
+    fn = jax.jit(lambda c: jax.lax.scan(block, c, None, length=blocks)[0])
+    return fn, (jnp.zeros(3, jnp.float32),)
 
 
 def optimizer_program(setup: trainer.TrainSetup, state: trainer.TrainState, blocks: int):
@@ -255,6 +352,9 @@ def measure(config: TrainConfig, variant: str, blocks: int, rounds: int) -> dict
     )
     chunk = jax.jit(lambda s: trainer.train_chunk(setup, s)[0], donate_argnums=0)
     program, args = matmul_program(needed, blocks)
+    dataflow, dataflow_args = dataflow_program(
+        config, info.observation_size, info.action_size, variant, blocks
+    )
     square = square_matmul(useful)
     square_program, square_args = matmul_program([square], blocks)
     optimizer, optimizer_args = optimizer_program(setup, state, blocks)
@@ -268,14 +368,16 @@ def measure(config: TrainConfig, variant: str, blocks: int, rounds: int) -> dict
             (chunk, (chunk_state,), lambda o, _: (o,)),
             (optimizer, optimizer_args, lambda o, _: (o,)),
             (square_program, square_args, None),
+            (dataflow, dataflow_args, None),
         ],
         rounds,
     )
-    update_s, limit_s, step_s, optimizer_s, square_s = (min(t) for t in times)
+    update_s, limit_s, step_s, optimizer_s, square_s, dataflow_s = (min(t) for t in times)
     update_s /= blocks
     step_s /= config.eval_every  # per env step = per critic update
     limit_rate = useful * blocks / limit_s
     square_rate = flops([square]) * blocks / square_s
+    dataflow_rate = useful * blocks / dataflow_s
 
     update_rate = useful / update_s
     training_rate = useful / config.policy_delay / step_s
@@ -292,6 +394,8 @@ def measure(config: TrainConfig, variant: str, blocks: int, rounds: int) -> dict
         "update_gflops": round(update_rate / 1e9, 2),
         "update_fraction": round(update_rate / limit_rate, 3),
         "update_fraction_paired": paired_fraction(times[1], times[0]),
+        "dataflow_gflops": round(dataflow_rate / 1e9, 2),
+        "update_fraction_of_dataflow": round(update_rate / dataflow_rate, 3),
         "training_gflops": round(training_rate / 1e9, 2),
         "training_fraction": round(training_rate / limit_rate, 3),
         "optimizer_block_ms": round(optimizer_s / blocks * 1e3, 3),
@@ -300,7 +404,7 @@ def measure(config: TrainConfig, variant: str, blocks: int, rounds: int) -> dict
         "update_block_ms": round(update_s * 1e3, 3),
         "env_step_ms": round(step_s * 1e3, 3),
         "round_times_s": dict(
-            zip(("update", "limit", "chunk", "optimizer", "square"), times, strict=True)
+            zip(("update", "limit", "chunk", "optimizer", "square", "dataflow"), times, strict=True)
         ),
     }
 

@@ -70,6 +70,20 @@ def test_paired_fraction_is_the_median_of_the_rounds_ratios():
         roofline.paired_fraction([0.5, 0.6], [1.0])
 
 
+@pytest.mark.parametrize("variant", ["td3", "std3_c_fix"])
+def test_dataflow_program_runs_every_matmul_the_update_needs(variant):
+    # The paper's 400×300 networks at batch 100: XLA's count for one block is the matmuls'
+    # FLOPs, less the few dots with one output or one inner column, which XLA turns into
+    # elementwise work and counts once per product (0.03 %). A loss linear in a network's
+    # output would let XLA drop that network's forward pass (4 % for TD3's Q₁(s, μ(s))).
+    config = TrainConfig(env="pendulum", batch_size=100, normalize_obs=False)
+    useful = roofline.flops(roofline.update_matmuls(config, 3, 1, variant))
+    fn, args = roofline.dataflow_program(config, 3, 1, variant, blocks=1)
+    counted = roofline._xla_flops(fn, *args)
+    assert 0.999 * useful <= counted <= useful
+    assert fn(*args).shape == (3,)
+
+
 def test_tiny_measurement_counts_no_more_than_xla():
     variant = "std3_c_fix"
     row = roofline.measure(TINY, variant, blocks=2, rounds=2)
@@ -79,7 +93,8 @@ def test_tiny_measurement_counts_no_more_than_xla():
     assert row["limit_gflops"] > 0 and row["update_fraction"] > 0 and row["env_step_ms"] > 0
     # Every program timed in each round; the paired reading from the same calls.
     times = row["round_times_s"]
-    assert [len(times[name]) for name in ("update", "limit", "chunk")] == [2, 2, 2]
+    assert [len(times[name]) for name in ("update", "limit", "chunk", "dataflow")] == [2] * 4
+    assert row["dataflow_gflops"] > 0 and row["update_fraction_of_dataflow"] > 0
     paired = row["update_fraction_paired"]
     assert paired == roofline.paired_fraction(times["limit"], times["update"])
     assert paired["min"] <= paired["median"] <= paired["max"]
