@@ -361,23 +361,22 @@ def measure(config: TrainConfig, variant: str, blocks: int, rounds: int) -> dict
     # The chunk starts from its own copy of the state: the update program donates its one.
     chunk_state = jax.tree.map(jnp.copy, state)
     # The limit is timed right after the update in each round, for `paired_fraction`.
-    times = interleaved_times_s(
-        [
-            (scanned, (state,), lambda o, _: (o,)),
-            (program, args, None),
-            (chunk, (chunk_state,), lambda o, _: (o,)),
-            (optimizer, optimizer_args, lambda o, _: (o,)),
-            (square_program, square_args, None),
-            (dataflow, dataflow_args, None),
-        ],
-        rounds,
-    )
-    update_s, limit_s, step_s, optimizer_s, square_s, dataflow_s = (min(t) for t in times)
-    update_s /= blocks
-    step_s /= config.eval_every  # per env step = per critic update
+    programs = {
+        "update": (scanned, (state,), lambda o, _: (o,)),
+        "limit": (program, args, None),
+        "chunk": (chunk, (chunk_state,), lambda o, _: (o,)),
+        "optimizer": (optimizer, optimizer_args, lambda o, _: (o,)),
+        "square": (square_program, square_args, None),
+        "dataflow": (dataflow, dataflow_args, None),
+    }
+    times = dict(zip(programs, interleaved_times_s(list(programs.values()), rounds)))
+    best = {name: min(t) for name, t in times.items()}
+    update_s = best["update"] / blocks
+    step_s = best["chunk"] / config.eval_every  # per env step = per critic update
+    limit_s, optimizer_s = best["limit"], best["optimizer"]
     limit_rate = useful * blocks / limit_s
-    square_rate = flops([square]) * blocks / square_s
-    dataflow_rate = useful * blocks / dataflow_s
+    square_rate = flops([square]) * blocks / best["square"]
+    dataflow_rate = useful * blocks / best["dataflow"]
 
     update_rate = useful / update_s
     training_rate = useful / config.policy_delay / step_s
@@ -393,7 +392,7 @@ def measure(config: TrainConfig, variant: str, blocks: int, rounds: int) -> dict
         "limit_fraction_of_square": round(limit_rate / square_rate, 3),
         "update_gflops": round(update_rate / 1e9, 2),
         "update_fraction": round(update_rate / limit_rate, 3),
-        "update_fraction_paired": paired_fraction(times[1], times[0]),
+        "update_fraction_paired": paired_fraction(times["limit"], times["update"]),
         "dataflow_gflops": round(dataflow_rate / 1e9, 2),
         "update_fraction_of_dataflow": round(update_rate / dataflow_rate, 3),
         "training_gflops": round(training_rate / 1e9, 2),
@@ -403,9 +402,7 @@ def measure(config: TrainConfig, variant: str, blocks: int, rounds: int) -> dict
         "update_fraction_with_optimizer": round(update_rate / with_optimizer_rate, 3),
         "update_block_ms": round(update_s * 1e3, 3),
         "env_step_ms": round(step_s * 1e3, 3),
-        "round_times_s": dict(
-            zip(("update", "limit", "chunk", "optimizer", "square", "dataflow"), times, strict=True)
-        ),
+        "round_times_s": times,
     }
 
 
