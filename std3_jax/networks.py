@@ -15,11 +15,18 @@ def pairwise_sum(x: jax.Array) -> jax.Array:
     Every add has two operands, so the result does not depend on how XLA vectorises or
     tiles the loop; a plain `sum` may be ordered differently in a vmapped and an
     unbatched program on CPU.
+
+    The tree is that of `x` padded with zeros to the next power of two, but the pad is
+    never built: the first level adds each row that has a partner in the padded half and
+    passes the others on (x + 0 is x, up to the sign of a zero).
     """
     n = x.shape[0]
-    size = 1 << max(n - 1, 0).bit_length()
+    if n == 0:
+        return jnp.zeros(x.shape[1:], x.dtype)
+    size = 1 << (n - 1).bit_length()
     if size != n:
-        x = jnp.concatenate([x, jnp.zeros((size - n, *x.shape[1:]), x.dtype)])
+        half = size // 2
+        x = jnp.concatenate([x[: n - half] + x[half:], x[n - half : half]])
     while x.shape[0] > 1:
         half = x.shape[0] // 2
         x = x[:half] + x[half:]

@@ -108,6 +108,29 @@ def test_pairwise_sum_order_is_a_binary_tree():
     # Padding a length that is not a power of two changes nothing.
     np.testing.assert_array_equal(pairwise_sum(jnp.array([1.0, 2.0, 3.0])), 6.0)
     np.testing.assert_array_equal(pairwise_sum(jnp.zeros((0, 2))), [0.0, 0.0])  # empty: 0
+    # Three rows sum as [a, b, c, 0]: (a + c) + b. 1e8 + 1 is 1e8 in float32, so a
+    # left-to-right sum of [1e8, 1, −1e8] gives 0.
+    assert float(pairwise_sum(jnp.array([1e8, 1.0, -1e8], jnp.float32))) == 1.0
+
+
+def _padded_tree(x: np.ndarray) -> np.ndarray:
+    """The reference order: zero-pad to a power of two, then halve with float32 adds."""
+    size = 1 << max(len(x) - 1, 0).bit_length()
+    x = np.concatenate([x, np.zeros((size - len(x), *x.shape[1:]), x.dtype)])
+    while len(x) > 1:
+        x = x[: len(x) // 2] + x[len(x) // 2 :]
+    return x[0]
+
+
+@pytest.mark.parametrize("n", [1, 3, 36, 100, 127, 129, 256])
+def test_pairwise_sum_is_the_zero_padded_tree_without_building_the_pad(n):
+    x = jax.random.normal(jax.random.PRNGKey(n), (n, 5)) * jnp.logspace(-4, 4, 5)
+    np.testing.assert_array_equal(pairwise_sum(x), _padded_tree(np.asarray(x)))
+    jitted = jax.jit(pairwise_sum)
+    np.testing.assert_array_equal(jitted(x), _padded_tree(np.asarray(x)))
+    # No intermediate has more rows than x: the padded copy is never made.
+    eqns = jax.make_jaxpr(pairwise_sum)(x).jaxpr.eqns
+    assert all(v.aval.shape[0] <= n for e in eqns for v in e.outvars if v.aval.ndim == 2)
 
 
 def test_batch_dense_matches_flax_dense_semantics():
