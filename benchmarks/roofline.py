@@ -27,6 +27,11 @@ one XLA device:
   them, replayed from a filled buffer); `training_gflops`: the same FLOPs per env step
   / the measured time of `train_chunk` per env step (env step, buffer insert, sampling and
   updates). Each is also given as a fraction of the limit.
+- `vmapped_update_block_ms` and `vmapped_update_fraction`: the same update blocks `vmap`ped
+  over a run axis of one run, as the CLI compiles its runs (`jax.vmap(train_chunk)`). The
+  figures above time one run with no run axis, as `make_train` compiles it; XLA may treat
+  the two programs differently (an unrolled critic loop sped up the one and slowed the
+  other, docs/performance.md), so both are timed.
 - `optimizer_block_ms`: the time of the block's parameter work besides the matmuls (the
   Adam steps and the Polyak updates, `optimizer_program`), which streams every parameter
   and its two Adam moments through memory; `limit_with_optimizer_gflops` is the limit when
@@ -37,13 +42,13 @@ one XLA device:
 Prints one JSON document.
 
 The programs are timed in turn, `--rounds` times (`interleaved_times_s`: the update, then
-the matmul program, the training chunk, the optimizer, the square matmul and the dataflow
-program), and each figure above is from each program's best time. `update_fraction_paired`
-is the other reading of `update_fraction`: the limit's time over the update's round by
-round (the two are timed next to each other), its median and range over the rounds
-(`paired_fraction`). A slow drift of the machine cancels in it; a disturbed call lowers
-its round's ratio, where the best times leave it out. `round_times_s` keeps every timed
-call.
+the matmul program, the training chunk, the optimizer, the square matmul, the dataflow
+program and the vmapped update), and each figure above is from each program's best time.
+`update_fraction_paired` is the other reading of `update_fraction`: the limit's time over
+the update's round by round (the two are timed next to each other), its median and range
+over the rounds (`paired_fraction`). A slow drift of the machine cancels in it; a disturbed
+call lowers its round's ratio, where the best times leave it out. `round_times_s` keeps
+every timed call.
 
     python -m benchmarks.roofline [--batch-sizes 100,256] [--blocks 200] [--rounds 7]
 """
@@ -316,6 +321,21 @@ def paired_fraction(limit_s: Sequence[float], update_s: Sequence[float]) -> dict
     }
 
 
+def update_program(setup: trainer.TrainSetup, blocks: int, run_axis: bool) -> Callable:
+    """`blocks` update blocks replayed from the state's buffer (a `lax.scan`, state donated).
+    With `run_axis`, vmapped over a leading run axis as the CLI compiles its runs
+    (`jax.vmap(train_chunk)`): the program a user's run trains with, where the other is
+    one run as the library's `make_train` compiles it."""
+
+    def update_blocks(state: trainer.TrainState) -> trainer.TrainState:
+        def block(s: trainer.TrainState, _: None) -> tuple[trainer.TrainState, None]:
+            return trainer.update_block(setup, s, collect=False)[0], None
+
+        return jax.lax.scan(block, state, None, length=blocks)[0]
+
+    return jax.jit(jax.vmap(update_blocks) if run_axis else update_blocks, donate_argnums=0)
+
+
 def _xla_flops(fn: Any, *args: Any) -> float:
     """FLOPs of the compiled `fn(*args)` by XLA's cost analysis."""
     cost = jax.jit(fn).lower(*args).compile().cost_analysis()
@@ -341,15 +361,8 @@ def measure(config: TrainConfig, variant: str, blocks: int, rounds: int) -> dict
     critic_flops = _xla_flops(lambda s: trainer.update_critic(setup, s)[0], state)
     xla_flops = config.policy_delay * critic_flops + _xla_flops(actor_part, state)
 
-    scanned = jax.jit(
-        lambda s: jax.lax.scan(
-            lambda s, _: (trainer.update_block(setup, s, collect=False)[0], None),
-            s,
-            None,
-            length=blocks,
-        )[0],
-        donate_argnums=0,
-    )
+    scanned = update_program(setup, blocks, run_axis=False)
+    vmapped = update_program(setup, blocks, run_axis=True)
     chunk = jax.jit(lambda s: trainer.train_chunk(setup, s)[0], donate_argnums=0)
     program, args = matmul_program(needed, blocks)
     dataflow, dataflow_args = dataflow_program(
@@ -360,6 +373,7 @@ def measure(config: TrainConfig, variant: str, blocks: int, rounds: int) -> dict
     optimizer, optimizer_args = optimizer_program(setup, state, blocks)
     # The chunk starts from its own copy of the state: the update program donates its one.
     chunk_state = jax.tree.map(jnp.copy, state)
+    runs_state = jax.tree.map(lambda x: jnp.copy(x)[None], state)
     # The limit is timed right after the update in each round, for `paired_fraction`.
     programs = {
         "update": (scanned, (state,), lambda o, _: (o,)),
@@ -368,6 +382,7 @@ def measure(config: TrainConfig, variant: str, blocks: int, rounds: int) -> dict
         "optimizer": (optimizer, optimizer_args, lambda o, _: (o,)),
         "square": (square_program, square_args, None),
         "dataflow": (dataflow, dataflow_args, None),
+        "update_vmapped": (vmapped, (runs_state,), lambda o, _: (o,)),
     }
     times = dict(zip(programs, interleaved_times_s(list(programs.values()), rounds)))
     best = {name: min(t) for name, t in times.items()}
@@ -379,6 +394,7 @@ def measure(config: TrainConfig, variant: str, blocks: int, rounds: int) -> dict
     dataflow_rate = useful * blocks / best["dataflow"]
 
     update_rate = useful / update_s
+    vmapped_s = best["update_vmapped"] / blocks
     training_rate = useful / config.policy_delay / step_s
     with_optimizer_rate = useful * blocks / (limit_s + optimizer_s)
     return {
@@ -393,6 +409,8 @@ def measure(config: TrainConfig, variant: str, blocks: int, rounds: int) -> dict
         "update_gflops": round(update_rate / 1e9, 2),
         "update_fraction": round(update_rate / limit_rate, 3),
         "update_fraction_paired": paired_fraction(times["limit"], times["update"]),
+        "vmapped_update_block_ms": round(vmapped_s * 1e3, 3),
+        "vmapped_update_fraction": round(useful / vmapped_s / limit_rate, 3),
         "dataflow_gflops": round(dataflow_rate / 1e9, 2),
         "update_fraction_of_dataflow": round(update_rate / dataflow_rate, 3),
         "training_gflops": round(training_rate / 1e9, 2),

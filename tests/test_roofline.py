@@ -4,10 +4,13 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 import pytest
 
-from benchmarks import roofline
+from benchmarks import _common, roofline
+from std3_jax import trainer
 from std3_jax.config import TrainConfig
+from std3_jax.variants import make_hyperparams
 
 TINY = TrainConfig(
     env="pendulum",
@@ -84,6 +87,26 @@ def test_dataflow_program_runs_every_matmul_the_update_needs(variant):
     assert fn(*args).shape == (3,)
 
 
+def test_update_program_with_a_run_axis_trains_the_same_run():
+    # The vmapped program (the CLI's) and the one without a run axis (`make_train`'s) are
+    # timed as the same update: they compute it to float rounding (XLA may order a sum
+    # differently with a run axis), and the same count of steps.
+    config = _common.for_variant(TINY, "std3_c_fix")
+    setup = trainer.make_setup(config)
+    hparams = make_hyperparams(config, "std3_c_fix")
+    state = jax.jit(lambda k: trainer.init(setup, k, hparams))(jax.random.PRNGKey(3))
+    runs = jax.tree.map(lambda x: jnp.copy(x)[None], state)
+    alone = roofline.update_program(setup, blocks=3, run_axis=False)(state)
+    batched = roofline.update_program(setup, blocks=3, run_axis=True)(runs)
+    assert int(alone.actor_steps) == 3 and batched.actor_steps.shape == (1,)
+    for x, y in zip(jax.tree.leaves(alone), jax.tree.leaves(batched), strict=True):
+        assert y.shape == (1, *x.shape) and y.dtype == x.dtype
+        if jnp.issubdtype(x.dtype, jnp.floating):
+            np.testing.assert_allclose(x, y[0], rtol=1e-4, atol=1e-6)
+        else:
+            np.testing.assert_array_equal(x, y[0])
+
+
 def test_tiny_measurement_counts_no_more_than_xla():
     variant = "std3_c_fix"
     row = roofline.measure(TINY, variant, blocks=2, rounds=2)
@@ -93,8 +116,12 @@ def test_tiny_measurement_counts_no_more_than_xla():
     assert row["limit_gflops"] > 0 and row["update_fraction"] > 0 and row["env_step_ms"] > 0
     # Every program timed in each round; the paired reading from the same calls.
     times = row["round_times_s"]
-    assert [len(times[name]) for name in ("update", "limit", "chunk", "dataflow")] == [2] * 4
+    names = ("update", "limit", "chunk", "dataflow", "update_vmapped")
+    assert [len(times[name]) for name in names] == [2] * 5
     assert row["dataflow_gflops"] > 0 and row["update_fraction_of_dataflow"] > 0
+    blocks_ms = min(times["update_vmapped"]) / 2 * 1e3
+    assert row["vmapped_update_block_ms"] == pytest.approx(blocks_ms, abs=5e-4)
+    assert row["vmapped_update_fraction"] > 0
     paired = row["update_fraction_paired"]
     assert paired == roofline.paired_fraction(times["limit"], times["update"])
     assert paired["min"] <= paired["median"] <= paired["max"]
