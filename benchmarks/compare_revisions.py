@@ -28,6 +28,8 @@ import tempfile
 import time
 from typing import Any
 
+from benchmarks import _common
+
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 BASE_NAMES = {"std3_jax": "std3_base", "envs": "envs_base"}
 
@@ -82,8 +84,14 @@ def _build(package: str, variant: str, seeds: int, steps: int, chunks: int) -> l
 
 
 def in_process_worker(base_dir: str, variants: list[str], seeds: int, steps: int, chunks: int):
-    """Alternate base and head chunks (ABBA order) in this process; return the report."""
+    """Alternate base and head chunks (ABBA order) in this process; return the report.
+
+    Both sides compile with the XLA:CPU flags the head's CLI trains with
+    (`runtime.use_xla_cpu_flags`), set before JAX starts."""
     sys.path.insert(0, base_dir)
+    from std3_jax import runtime
+
+    runtime.use_xla_cpu_flags()
     import jax
 
     jax.config.update("jax_num_cpu_devices", 1)
@@ -102,15 +110,25 @@ def in_process_worker(base_dir: str, variants: list[str], seeds: int, steps: int
                 times[side].append(time.perf_counter() - start)
                 programs[side][1] = state
         rates = {side: [round(steps * seeds / t, 1) for t in ts] for side, ts in times.items()}
-        ratios = [b / h for b, h in zip(times["base"], times["head"])]  # > 1: head faster
         report[f"{variant} × {seeds}"] = {
             "base_env_steps_per_s": rates["base"],
             "head_env_steps_per_s": rates["head"],
             "base_median": statistics.median(rates["base"]),
             "head_median": statistics.median(rates["head"]),
-            "change_pct": round(100 * (statistics.median(ratios) - 1), 1),
+            **paired_change(times["base"], times["head"]),
         }
     return report
+
+
+def paired_change(base_s: list[float], head_s: list[float]) -> dict[str, Any]:
+    """Head's speed-up over base from chunks timed next to each other: the median of the
+    paired ratios base time / head time, as a change in percent (> 0: head faster), and the
+    bootstrap 95 % interval of that median (`_common.median_interval`)."""
+    ratios = [100 * (b / h - 1) for b, h in zip(base_s, head_s, strict=True)]
+    return {
+        "change_pct": round(statistics.median(ratios), 1),
+        "change_pct_interval": _common.median_interval(ratios, digits=1),
+    }
 
 
 # ----- processes mode ---------------------------------------------------------------------------
@@ -164,7 +182,7 @@ def main() -> None:
     variants = args.variants.split(",")
     if args.worker:
         report = in_process_worker(args.worker, variants, args.seeds, args.steps, args.chunks)
-        print(json.dumps(report))
+        print(json.dumps({"xla_flags": os.environ.get("XLA_FLAGS"), "summary": report}))
         return
 
     head = subprocess.run(
@@ -189,7 +207,8 @@ def main() -> None:
                      "--worker", renamed, *flags],
                     cwd=REPO, capture_output=True, text=True, check=True,
                 )  # fmt: skip
-                summary = json.loads(result.stdout.strip().splitlines()[-1])
+                worker = json.loads(result.stdout.strip().splitlines()[-1])
+                summary, xla_flags = worker["summary"], worker["xla_flags"]
                 runs = None
             else:
                 flags = ["--seeds", str(args.seeds), "--variants", args.variants]
@@ -199,6 +218,7 @@ def main() -> None:
                     runs["base"].append(run_throughput(base_tree, flags))
                     runs["head"].append(run_throughput(REPO, flags))
                 summary = summarize_processes(runs)
+                xla_flags = None  # each tree's throughput.py sets its own
         finally:
             subprocess.run(["git", "worktree", "remove", "--force", base_tree], cwd=REPO)
     from std3_jax.machine import machine_info
@@ -210,6 +230,7 @@ def main() -> None:
         "config": {"env": "pendulum", "hidden": [400, 300], "batch": 100, "buffer": 200_000,
                    "steps_per_chunk": args.steps, "devices": 1},
         "machine": machine_info(),
+        "xla_flags": xla_flags,
         "summary": summary,
     }  # fmt: skip
     if runs is not None:
