@@ -475,6 +475,9 @@ def update_critic(
     return state, (loss, q)
 
 
+UNROLLED_CRITIC_UPDATES = 4  # policy_delay up to which an update block is straight-line code
+
+
 def update_block(
     setup: TrainSetup, state: TrainState, collect: bool
 ) -> tuple[TrainState, StepMetrics]:
@@ -486,8 +489,12 @@ def update_block(
             return collect_and_update_critic(setup, state)
         return update_critic(setup, state)
 
+    # Unrolled up to UNROLLED_CRITIC_UPDATES: as a rolled loop, XLA:CPU copies the twin
+    # critics' parameters at each iteration (the old ones are still read when the new ones
+    # are written); past it, the program's size would grow with `policy_delay`.
+    delay = setup.config.policy_delay
     state, (critic_losses, qs) = jax.lax.scan(
-        critic_only, state, None, length=setup.config.policy_delay
+        critic_only, state, None, length=delay, unroll=delay <= UNROLLED_CRITIC_UPDATES
     )
     key, sample_key, spatial_key = jax.random.split(state.key, 3)
     state = state.replace(key=key)
