@@ -29,9 +29,10 @@ one XLA device:
   updates). Each is also given as a fraction of the limit.
 - `vmapped_update_block_ms` and `vmapped_update_fraction`: the same update blocks `vmap`ped
   over a run axis of one run, as the CLI compiles its runs (`jax.vmap(train_chunk)`). The
-  figures above time one run with no run axis, as `make_train` compiles it; XLA may treat
-  the two programs differently (an unrolled critic loop sped up the one and slowed the
-  other, docs/performance.md), so both are timed.
+  figures above time one run with no run axis, as `make_train` compiles it. XLA compiles
+  the two differently (with a run axis it orders some sums otherwise: the same update to
+  float rounding, not bit for bit), so a change may speed up one and not the other, and
+  both are timed.
 - `optimizer_block_ms`: the time of the block's parameter work besides the matmuls (the
   Adam steps and the Polyak updates, `optimizer_program`), which streams every parameter
   and its two Adam moments through memory; `limit_with_optimizer_gflops` is the limit when
