@@ -86,15 +86,12 @@ def _build(package: str, variant: str, seeds: int, steps: int, chunks: int) -> l
 def in_process_worker(base_dir: str, variants: list[str], seeds: int, steps: int, chunks: int):
     """Alternate base and head chunks (ABBA order) in this process; return the report.
 
-    Both sides compile with the XLA:CPU flags the head's CLI trains with
-    (`runtime.use_xla_cpu_flags`), set before JAX starts."""
+    Both sides compile on one XLA device with the XLA:CPU flags the head's CLI trains with
+    (`_common.setup_process`, before JAX starts)."""
     sys.path.insert(0, base_dir)
-    from std3_jax import runtime
-
-    runtime.use_xla_cpu_flags()
+    _common.setup_process(host_devices=1, compilation_cache=False)
     import jax
 
-    jax.config.update("jax_num_cpu_devices", 1)
     report = {}
     for variant in variants:
         programs = {
