@@ -96,6 +96,26 @@ class SeedBlock:
 
 
 @dataclasses.dataclass(frozen=True)
+class Budget:
+    """How an env's CPU budget is measured before its row trains: TD3 alone, the plan's
+    seeds and changes, trained once to the largest candidate (TD3 reads no schedule, so its
+    first N steps are the run at budget N). The budget is the smallest candidate at which
+    TD3's median seed, by the mean of its B best evaluations in the last T_B, reaches
+    `floor`; the largest when none does (`choose_budget`). `chosen` is that outcome, written
+    into the plan once the piece has landed (None: not measured, and the row cannot train)."""
+
+    floor: float
+    candidates: tuple[int, ...] = (200_000, 300_000)
+    chosen: int | None = None
+
+    def __post_init__(self) -> None:
+        if not self.candidates or list(self.candidates) != sorted(set(self.candidates)):
+            raise ValueError(f"budget candidates must increase, got {self.candidates}")
+        if self.chosen is not None and self.chosen not in self.candidates:
+            raise ValueError(f"chosen budget {self.chosen} is not a candidate")
+
+
+@dataclasses.dataclass(frozen=True)
 class Group:
     """One trained group of a plan: a run directory of `variants` × seeds, one program.
     `seeds` None: the plan's (or `--seeds`), from seed 0."""
@@ -124,8 +144,11 @@ class EnvPlan:
     groups: tuple[tuple[str, ...], ...] = (ALL_VARIANTS,)
     reruns: tuple[Rerun, ...] = ()
     seed_blocks: tuple[SeedBlock, ...] = ()
+    budget: Budget | None = None
 
     def __post_init__(self) -> None:
+        if self.budget is not None and "total_steps" in self.changes:
+            raise ValueError(f"{self.env}: a plan with a budget takes total_steps from it")
         if not _covers_the_seven(self.groups):
             raise ValueError(f"{self.env}: groups must cover the seven variants, td3 first")
         for rerun in self.reruns:
@@ -157,16 +180,38 @@ class EnvPlan:
         """Every group's name, in the order they are trained."""
         return [group.name for group in self.trained_groups()]
 
+    def row_changes(self) -> dict[str, Any]:
+        """The changes every group of the row trains with: the plan's, and the measured
+        budget's total_steps (a `ConfigError` while it is not measured)."""
+        if self.budget is None:
+            return dict(self.changes)
+        if self.budget.chosen is None:
+            raise ConfigError(
+                f"{self.env}'s budget is not measured yet: train TD3 first with "
+                f"`python -m benchmarks.paper_table2 --envs {self.env} --budget`, then set "
+                "the plan's Budget.chosen to what it reports"
+            )
+        return {**self.changes, "total_steps": self.budget.chosen}
+
+    def budget_changes(self) -> dict[str, Any]:
+        """The changes of the budget piece: the row's, at the largest candidate."""
+        assert self.budget is not None
+        return {**self.changes, "total_steps": self.budget.candidates[-1]}
+
     def trained_groups(self) -> list[Group]:
         """Every group in training order: the groups, the reruns, then the seed blocks'."""
         base = (
             ["all"] if len(self.groups) == 1 else [f"group{i + 1}" for i in range(len(self.groups))]
         )
-        trained = [Group(n, g, self.changes) for n, g in zip(base, self.groups)]
-        trained += [Group(r.name, r.variants, {**self.changes, **r.changes}) for r in self.reruns]
+        # Until the budget is measured the groups have names but no budget; `main` asks
+        # `row_changes` first, which refuses to train them.
+        measured = self.budget is None or self.budget.chosen is not None
+        changes = self.row_changes() if measured else dict(self.changes)
+        trained = [Group(n, g, changes) for n, g in zip(base, self.groups)]
+        trained += [Group(r.name, r.variants, {**changes, **r.changes}) for r in self.reruns]
         for block in self.seed_blocks:
             trained += [
-                Group(f"{block.name}_group{i + 1}", g, self.changes, block.first_seed, block.seeds)
+                Group(f"{block.name}_group{i + 1}", g, changes, block.first_seed, block.seeds)
                 for i, g in enumerate(block.groups)
             ]
         return trained
@@ -184,6 +229,10 @@ _SPLIT3 = (
     ("td3", "std3_c_fix", "std3_c_lin"),
     ("td3", "std3_s_adapt", "std3_c_adapt"),
 )
+
+# TD3's return the budget must reach on each locomotion env (`Budget.floor`): a policy that
+# hops, walks or runs, not one that stands.
+LOCOMOTION_FLOORS = {"hopper": 1000.0, "walker2d": 800.0, "ant": 800.0}
 
 # Sec. 5.2's rule applied to TD3's pooled ρ̃ at the pendulum table's own 100 000 steps,
 # 0.117 ± 0.150 (5 seeds, results/investigations/pendulum_100k_td3_s_lin, AMD EPYC; group1's
@@ -241,6 +290,22 @@ SCALES: dict[str, dict[str, EnvPlan]] = {
             # Three groups of three, about 35 min each; the adaptive ones last, so that
             # group 1's TD3 calibrates their band (presets.TD3_ROUGHNESS).
             EnvPlan("mountain_car_continuous", "quick", seeds=3, groups=_SPLIT3),
+            # The locomotion rows: the paper's settings (Tables 3 and 4: 10 000 warm-up
+            # steps, N(0, 0.1), γ = 0.98, buffer 2·10⁵, 400×300, E = 5) on the default mjx
+            # backend, at a budget measured first (`Budget`, `--budget`). An evaluation every
+            # 2 500 steps: the last 20 % of 200 000 steps holds 16 per seed, of 300 000 24
+            # (the paper's 1 000 000 steps at k_e = 5 000 hold 40), so that B = 5 selects.
+            *(
+                EnvPlan(
+                    env,
+                    "paper",
+                    seeds=3,
+                    changes={"eval_every": 2_500},
+                    groups=_SPLIT3,
+                    budget=Budget(floor=floor),
+                )
+                for env, floor in LOCOMOTION_FLOORS.items()
+            ),
         )
     },
     "paper": {
@@ -746,6 +811,64 @@ def write_table(results_dir: str, scale: str) -> list[str]:
     return written
 
 
+# ----- budgets ------------------------------------------------------------------------------
+def choose_budget(
+    rows: Sequence[Mapping[str, Any]], seeds: Sequence[int], budget: Budget, env: str
+) -> dict[str, Any]:
+    """The budget report of TD3's rows trained to the largest candidate: per candidate N,
+    the protocol on the rows up to N as if the run had ended there (TD3's first N steps are
+    the run at budget N), the median seed's mean of its B best late returns against the
+    floor, TD3's pooled ρ̃ and the adaptive band it calibrates; and the chosen budget, the
+    smallest candidate that reaches the floor (the largest, `reached` false, if none)."""
+    best, last = summary.default_protocol(env)
+    td3 = [r for r in rows if r["variant"] == "td3"]
+    report: dict[str, Any] = {"env": env, "floor": budget.floor, "candidates": {}}
+    for steps in budget.candidates:
+        mine = [r for r in td3 if r["step"] <= steps]
+        if not mine or max(r["step"] for r in mine) < steps:
+            raise ValueError(f"{env}: TD3's rows stop before {steps} steps")
+        stats = summary.summarize(mine, ["td3"], seeds, steps, best, last)["variants"]["td3"]
+        window = [r for r in mine if r["step"] > (1.0 - last) * steps and r["seed"] == seeds[0]]
+        report["candidates"][str(steps)] = {
+            "median_seed_return": stats["median_seed_return"],
+            "seed_returns": {s: v["best_return_mean"] for s, v in stats["per_seed"].items()},
+            "reached": stats["median_seed_return"] >= budget.floor,
+            "evaluations_in_window": len(window),
+            "roughness_mean": stats["roughness_mean"],
+            "roughness_std": stats["roughness_std"],
+            "calibrated_band": list(presets.calibrated_thresholds(stats["roughness_mean"])),
+        }
+    reached = [int(n) for n, c in report["candidates"].items() if c["reached"]]
+    report["chosen"] = min(reached) if reached else budget.candidates[-1]
+    report["reached"] = bool(reached)
+    return report
+
+
+def budget_dir(results_dir: str, scale: str, env: str) -> str:
+    """Where an env's budget piece lands: outside the env's row directory (it trains TD3
+    alone to the largest candidate, not at the row's budget)."""
+    return os.path.join(results_dir, scale, "budget", env)
+
+
+def write_budget_report(dest: str, plan: EnvPlan) -> dict[str, Any]:
+    """`choose_budget` of the budget piece in `dest`, written to dest/budget.json and a plot
+    of TD3's return per seed with the floor and the candidates."""
+    assert plan.budget is not None
+    run_dir = RunDir(dest)
+    spec = run_dir.read_spec()
+    rows = run_dir.read_metrics()
+    report = choose_budget(rows, spec.seeds, plan.budget, plan.env)
+    write_atomic(os.path.join(dest, "budget.json"), json.dumps(report, indent=2) + "\n")
+    plots.write_budget_curves(
+        os.path.join(dest, "budget.png"),
+        rows,
+        plan.budget.floor,
+        plan.budget.candidates,
+        f"{plan.env}: TD3, {len(spec.seeds)} seeds; chosen budget {report['chosen']}",
+    )
+    return report
+
+
 # ----- training -----------------------------------------------------------------------------
 def group_config(
     plan: EnvPlan,
@@ -779,6 +902,12 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--commit", action="store_true", help="git-commit each finished group")
     parser.add_argument("--table-only", action="store_true", help="only rewrite the tables")
     parser.add_argument(
+        "--budget",
+        action="store_true",
+        help="train each env's budget piece (TD3 alone, to the largest candidate) and report "
+        "the budget it chooses, instead of the row",
+    )
+    parser.add_argument(
         "--groups", default=None, help="comma-separated groups to train (default: every group)"
     )
     args = parser.parse_args(argv)
@@ -790,6 +919,15 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     if args.seeds is not None and args.seeds < 1:
         parser.error(f"--seeds must be >= 1, got {args.seeds}")
     args.plans = [plans[e] for e in names]
+    if args.budget:
+        without = [p.env for p in args.plans if p.budget is None]
+        if without:
+            parser.error(
+                f"--budget: {', '.join(without)} has no budget to measure (envs with one: "
+                f"{', '.join(e for e, p in plans.items() if p.budget) or 'none'})"
+            )
+        if args.groups is not None or args.table_only:
+            parser.error("--budget trains the budget pieces only: no --groups, --table-only")
     if args.groups is not None:
         valid = sorted({g for plan in args.plans for g in plan.group_names()})
         args.groups = _common.choose_names(parser, args.groups, valid, "--groups")
@@ -816,9 +954,16 @@ def main(argv: Sequence[str] | None = None) -> None:
             print(f"wrote {path}")
         return
     _common.setup_process()
+    if args.budget:
+        train_budgets(args, command)
+        return
     # Every group's config is built (and so checked) before anything trains.
     jobs = []
     for plan in args.plans:
+        try:
+            plan.row_changes()
+        except ConfigError as err:
+            sys.exit(f"error: {err}")
         for group in trained_groups(plan, args):
             if args.groups is not None and group.name not in args.groups:
                 continue
@@ -853,6 +998,39 @@ def main(argv: Sequence[str] | None = None) -> None:
                 f"results: Table 2 at --scale {args.scale}, {plan.env} / {name} "
                 f"({','.join(variants)} × seeds {seed_text}, {config.total_steps} steps, "
                 f"{wall_s / 60:.1f} min)",
+            )
+
+
+def train_budgets(args: argparse.Namespace, command: str) -> None:
+    """Train (or resume) each env's budget piece, then write and print its budget report."""
+    jobs = []
+    for plan in args.plans:
+        try:
+            config = group_config(plan, args, ("td3",), plan.budget_changes())
+        except ConfigError as err:
+            sys.exit(f"error: {plan.env}: {err}")
+        work = os.path.join(args.work, args.scale, "budget", plan.env)
+        jobs.append((plan, config, work, budget_dir(args.results, args.scale, plan.env)))
+    for plan, config, work, dest in jobs:
+        seeds = args.seeds or plan.seeds
+        print(f"== {plan.env} / budget: td3 × seeds 0–{seeds - 1}, {config.total_steps} steps")
+        wall_s = _pieces.run_piece(
+            config, ("td3",), seeds, work, dest, command,
+            resume=args.resume, overwrite=args.overwrite,
+        )  # fmt: skip
+        report = write_budget_report(dest, plan)
+        for steps, c in report["candidates"].items():
+            print(
+                f"{plan.env}: at {steps} steps TD3's median seed {c['median_seed_return']:.1f} "
+                f"({'≥' if c['reached'] else '<'} {plan.budget.floor:.0f}); pooled ρ̃ "
+                f"{c['roughness_mean']:.4f} → band {c['calibrated_band']}"
+            )
+        print(f"{plan.env}: budget {report['chosen']} steps ({wall_s / 60:.1f} min)")
+        if args.commit:
+            _pieces.git_commit(
+                [dest],
+                f"results: {plan.env}'s budget piece (td3 × {seeds} seeds, "
+                f"{config.total_steps} steps, {wall_s / 60:.1f} min): budget {report['chosen']}",
             )
 
 

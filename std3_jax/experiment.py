@@ -37,7 +37,14 @@ from std3_jax.loop import (
     unpad_runs,
 )
 from std3_jax.machine import library_versions, machine_info
-from std3_jax.rundir import METRIC_COLUMNS, CheckpointStore, RunDir, RunSpec, read_metrics
+from std3_jax.rundir import (
+    METRIC_COLUMNS,
+    CheckpointStore,
+    RunDir,
+    RunSpec,
+    check_eval_stream,
+    read_metrics,
+)
 from std3_jax.trainer import TrainSetup, TrainState, init, make_setup, train_round
 from std3_jax.variants import Variant, make_hyperparams, parse_variants
 
@@ -235,6 +242,7 @@ def prepare_resume(out_dir: str, total_steps: int | None = None) -> Prepared:
     run_dir = RunDir(out_dir)
     run_dir.check_resumable()
     spec = run_dir.read_spec()
+    check_eval_stream(spec, run_dir.path)
     if total_steps is not None and total_steps != spec.config.total_steps:
         if total_steps < spec.config.total_steps:
             raise ConfigError(

@@ -181,6 +181,36 @@ def write_adaptive_weights(
     )
 
 
+def write_budget_curves(
+    path: str,
+    rows: Sequence[dict[str, Any]],
+    floor: float,
+    candidates: Sequence[int],
+    title: str,
+    last_fraction: float = 0.2,
+) -> str:
+    """TD3's evaluation return per seed over training, with the return floor a budget must
+    reach and, per candidate budget N, its protocol window (the last T_B of N) shaded."""
+    plt = _pyplot()
+
+    fig, ax = plt.subplots(figsize=(8, 4))
+    steps, table = _curves(rows, "td3", "eval_return")
+    for i, seed_values in enumerate(table):
+        ax.plot(steps, seed_values, lw=1.0, label=f"seed {i}")
+    ax.axhline(floor, color="k", ls="--", lw=1, label=f"floor {floor:g}")
+    for n in candidates:
+        ax.axvspan((1.0 - last_fraction) * n, n, color="grey", alpha=0.12)
+        ax.axvline(n, color="grey", lw=0.8)
+    ax.set_xlabel("env steps")
+    ax.set_ylabel("evaluation return")
+    ax.set_title(f"{title} (shaded: each candidate's last {last_fraction:.0%})", fontsize=9)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
 def write_violins(
     path: str,
     panels: Sequence[tuple[str, dict[str, dict[str, np.ndarray]]]],

@@ -47,8 +47,15 @@ log = logging.getLogger(__name__)
 
 SCHEMA_VERSION = 1
 # The TrainState's pytree layout, in the checkpoint fingerprint: 2 = the learning rates in
-# the optimiser states (optax.inject_hyperparams). Bump it when the state's leaves change.
-STATE_LAYOUT = 2
+# the optimiser states (optax.inject_hyperparams); 3 = the evaluation stream's key
+# (`TrainState.eval_key`). Bump it when the state's leaves change.
+STATE_LAYOUT = 3
+# Where evaluation keys come from, recorded in config.json as "eval_stream": 1 = split from
+# the training key at each evaluation (std3-jax 0.1), so `eval_every` changed training;
+# 2 = fold_in(run key, env step), a stream of its own (0.2 on). A config.json without the
+# key was written by 0.1.
+EVAL_STREAM = 2
+EVAL_STREAM_VERSIONS = {1: "0.1", 2: "0.2"}
 # Fields added after STATE_LAYOUT 2, left out of the fingerprint at these defaults so that
 # the checkpoints of earlier runs (which trained with them) still resume.
 FINGERPRINT_DEFAULTS = {"num_envs": 1, "updates_per_step": 1, "warmup_actions": "uniform"}
@@ -99,6 +106,8 @@ class RunSpec:
     # equals itself in any larger set bit for bit. Not in the fingerprint: a checkpoint
     # restores under either layout.
     exact: bool = False
+    # `EVAL_STREAM` for a new run; what an older config.json records (1 when it has no key).
+    eval_stream: int = EVAL_STREAM
 
     @functools.cached_property  # derived once: runs, labels and the metric keys read it
     def groups(self) -> list[tuple[str, Variant, dict[str, float]]]:
@@ -166,6 +175,7 @@ class RunSpec:
             "runs": self.run_records(),
             "env": self.env,
             "exact": self.exact,
+            "eval_stream": self.eval_stream,
             "fingerprint": self.fingerprint(),
         }
 
@@ -202,6 +212,12 @@ def spec_from_json(meta: Any, source: str = CONFIG_FILE) -> RunSpec:
     exact = meta.get("exact", True)  # runs written before the key existed were padded
     if not isinstance(exact, bool):
         raise RunDirError(f"{source}: 'exact' must be true or false, got {exact!r}")
+    eval_stream = meta.get("eval_stream", 1)  # runs written before the key: 0.1's stream
+    if eval_stream not in EVAL_STREAM_VERSIONS or isinstance(eval_stream, bool):
+        raise RunDirError(
+            f"{source}: 'eval_stream' must be one of {sorted(EVAL_STREAM_VERSIONS)}, "
+            f"got {eval_stream!r}"
+        )
     return RunSpec(
         config=config,
         variants=variants,
@@ -209,7 +225,23 @@ def spec_from_json(meta: Any, source: str = CONFIG_FILE) -> RunSpec:
         env=dict(meta["env"]),
         sweep=sweep,
         exact=exact,
+        eval_stream=eval_stream,
     )
+
+
+def check_eval_stream(spec: RunSpec, path: str) -> None:
+    """Refuse to train on a run whose evaluations drew from another key stream: its
+    checkpoints hold another state layout, and going on would mix two streams in one run."""
+    if spec.eval_stream != EVAL_STREAM:
+        version = EVAL_STREAM_VERSIONS[spec.eval_stream]
+        raise RunDirError(
+            f"{path} was trained by std3-jax {version}, whose evaluations drew their keys from "
+            f"the training stream (eval_stream {spec.eval_stream}); this version draws them "
+            f"from a stream of their own (eval_stream {EVAL_STREAM}), so it cannot resume or "
+            f"extend the run. Its files still open here (load_policy, evaluate, the table); "
+            f"to train it further, use std3-jax {version} (CHANGELOG.md), or train it afresh "
+            "in a new directory"
+        )
 
 
 def _migrate_v0(values: dict[str, Any], variants: Sequence[Variant]) -> dict[str, Any]:

@@ -9,6 +9,11 @@ variants (stacked `HyperParams`) turns any of them into one program for all runs
 One training round is `train_chunk` (`eval_every` env steps, TD3 updates), then
 `evaluate` (E deterministic episodes; pure, the state is untouched), then
 `adapt_smoothing` (the adaptive schedule's λ_k from ρ̃).
+
+Evaluation draws its keys from a stream of its own (`evaluation_key`: the run's key and the
+env step alone), so how often a run is evaluated does not change how it trains: two runs
+that differ only in `eval_every` hold the same parameters at every step both reach (the
+adaptive variants aside, whose λ_k is updated at each evaluation by definition).
 """
 
 from __future__ import annotations
@@ -66,7 +71,8 @@ class TrainState:
     env_steps: jax.Array
     critic_steps: jax.Array  # critic (gradient) updates
     actor_steps: jax.Array  # actor and target updates, one per policy_delay critic updates
-    key: jax.Array
+    key: jax.Array  # the training stream: exploration, batches, target noise
+    eval_key: jax.Array  # the evaluation stream, fixed at `init` (`evaluation_key`)
 
 
 class StepMetrics(NamedTuple):
@@ -318,9 +324,13 @@ def _with_learning_rate(opt_state: Any, learning_rate: jax.Array) -> Any:
     return opt_state._replace(hyperparams={**opt_state.hyperparams, "learning_rate": learning_rate})
 
 
+EVAL_STREAM_TAG = 0x45564C  # fold_in(run key, tag): the evaluation stream's root ("EVL")
+
+
 def init(setup: TrainSetup, key: jax.Array, hparams: HyperParams) -> TrainState:
     """Networks, optimisers, an empty buffer and a reset env, then the warm-up."""
     info = setup.info
+    eval_key = jax.random.fold_in(key, EVAL_STREAM_TAG)
     key, actor_key, critic_key, env_key, warmup_key = jax.random.split(key, 5)
     num_envs = setup.config.num_envs
     per_env = () if num_envs == 1 else (num_envs,)  # the env fields' leading axis
@@ -357,6 +367,7 @@ def init(setup: TrainSetup, key: jax.Array, hparams: HyperParams) -> TrainState:
         critic_steps=jnp.int32(0),
         actor_steps=jnp.int32(0),
         key=key,
+        eval_key=eval_key,
     )
     return warmup(setup, state, warmup_key)
 
@@ -607,12 +618,19 @@ def adapt_smoothing(state: TrainState, rho_estimate: jax.Array) -> TrainState:
     return state.replace(smoothing=SmoothingState(adaptive_weight=next_weight, roughness_ema=ema))
 
 
+def evaluation_key(state: TrainState) -> jax.Array:
+    """The key of the evaluation at the state's env step: fold_in(eval_key, env_steps).
+    It depends on the run's key and the step alone, never on the training stream, so an
+    evaluation neither draws from training's keys nor depends on how many came before."""
+    return jax.random.fold_in(state.eval_key, state.env_steps)
+
+
 def train_round(setup: TrainSetup, state: TrainState) -> tuple[TrainState, RoundMetrics]:
-    """One round of training: `train_chunk`, `evaluate` with a fresh key, `adapt_smoothing`."""
+    """One round of training: `train_chunk`, `evaluate` with `evaluation_key`, then
+    `adapt_smoothing`."""
     state, chunk_metrics = train_chunk(setup, state)
-    key, eval_key = jax.random.split(state.key)
-    eval_metrics = evaluate(setup, state, eval_key)
-    state = adapt_smoothing(state.replace(key=key), eval_metrics.roughness)
+    eval_metrics = evaluate(setup, state, evaluation_key(state))
+    state = adapt_smoothing(state, eval_metrics.roughness)
     return state, RoundMetrics(train=chunk_metrics, eval=eval_metrics)
 
 

@@ -284,3 +284,56 @@ def test_trainer_functions_are_module_level_and_pure():
         rtol=1e-5,
         atol=1e-7,
     )
+
+
+def test_how_often_a_run_is_evaluated_does_not_change_how_it_trains(tmp_path):
+    """Evaluation draws from its own key stream (`trainer.evaluation_key`): runs that differ
+    only in `eval_every` hold the same parameters at a step both reach, bit for bit, and
+    evaluate there to the same numbers (same key at the same step)."""
+    variants = "td3,std3_c_lin"  # λ of fix and lin does not depend on k_e (adapt's does)
+    coarse_dir, coarse = _run(
+        tmp_path, "coarse", variants, 1, TINY.replace(eval_every=200), exact=True
+    )
+    fine_dir, fine = _run(tmp_path, "fine", variants, 1, TINY, exact=True)
+    assert sorted({r["step"] for r in fine}) == [600, 700]
+    assert [r["step"] for r in coarse] == [700, 700]
+    coarse_tree = RunDir(coarse_dir).load_policy_tree()
+    fine_tree = RunDir(fine_dir).load_policy_tree()
+    for a, b in zip(jax.tree.leaves(coarse_tree), jax.tree.leaves(fine_tree), strict=True):
+        np.testing.assert_array_equal(a, b)
+    last_fine = [r for r in fine if r["step"] == 700]
+    for a, b in zip(coarse, last_fine, strict=True):
+        for key in ("eval_return", "eval_roughness", "eval_reward_per_step", "smoothing_weight"):
+            assert a[key] == b[key], key
+
+
+def test_the_evaluation_key_depends_on_the_run_key_and_the_step_alone():
+    train = make_train(TINY)
+    state = jax.jit(train.init)(jax.random.PRNGKey(3), make_hyperparams(TINY, "td3"))
+    key = trainer.evaluation_key(state)
+    # The training stream moves on at every step; the evaluation key does not follow it.
+    moved = state.replace(key=jax.random.PRNGKey(99))
+    np.testing.assert_array_equal(trainer.evaluation_key(moved), key)
+    later = state.replace(env_steps=state.env_steps + 100)
+    assert not np.array_equal(trainer.evaluation_key(later), key)
+    other = jax.jit(train.init)(jax.random.PRNGKey(4), make_hyperparams(TINY, "td3"))
+    assert not np.array_equal(trainer.evaluation_key(other), key)
+
+
+def test_a_run_of_the_old_evaluation_stream_opens_but_does_not_resume(tmp_path):
+    out, _ = _run(tmp_path, "old", "td3", 1)
+    obs = jnp.array([0.3, -0.9, 1.7])
+    action = load_policy(out, "td3")(obs)
+    path = os.path.join(out, "config.json")
+    with open(path) as f:
+        meta = json.load(f)
+    assert meta["eval_stream"] == 2
+    del meta["eval_stream"]  # as std3-jax 0.1 wrote it
+    with open(path, "w") as f:
+        json.dump(meta, f)
+    assert RunDir(out).read_spec().eval_stream == 1
+    np.testing.assert_array_equal(load_policy(out, "td3")(obs), action)  # still opens
+    with pytest.raises(experiment.RunDirError, match=r"std3-jax 0\.1.*eval_stream 1"):
+        experiment.prepare_resume(out, total_steps=900)
+    with open(path) as f:
+        assert "eval_stream" not in json.load(f)  # refused before anything changed
