@@ -317,6 +317,22 @@ def _option_chunk_config(variant: str, steps: int, rounds: int) -> TrainConfig:
     return _setup(variant, total_steps=1_000 + steps * (rounds + 2), eval_every=steps)
 
 
+def _row_config(parser: argparse.ArgumentParser, env: str, variant: str) -> TrainConfig:
+    """The config `benchmarks.paper_table2 --scale cpu` trains `variant` of `env` with (the
+    budget piece's where the row's budget is not measured yet)."""
+    if __package__:
+        from benchmarks import paper_table2
+    else:
+        import paper_table2
+    plans = paper_table2.SCALES["cpu"]
+    if env not in plans:
+        parser.error(f"--env {env!r}: not a Table 2 env; valid: {', '.join(plans)}")
+    plan = plans[env]
+    measured = plan.budget is None or plan.budget.chosen is not None
+    changes = plan.row_changes() if measured else plan.budget_changes()
+    return _common.build_config(env, preset=plan.preset, changes=changes, variants=variant)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--variant", default="td3", choices=list(VARIANTS))
@@ -331,6 +347,18 @@ def main() -> None:
         default=3,
         help="rounds of init and round compiled with the rolled and the unrolled threefry",
     )
+    parser.add_argument(
+        "--env",
+        default=None,
+        help="measure the programs of this env's Table 2 row at --scale cpu "
+        "(benchmarks.paper_table2's plan: its preset, changes and budget) instead of the "
+        "peers' pendulum setup; only --parts programs",
+    )
+    parser.add_argument(
+        "--program-names",
+        default=",".join(PROGRAMS),
+        help=f"which programs of --parts programs to compile (of {', '.join(PROGRAMS)})",
+    )
     parser.add_argument("--out", default=None, help="also write the JSON here")
     parser.add_argument("--worker", default=None, help=argparse.SUPPRESS)  # one option set
     args = parser.parse_args()
@@ -344,6 +372,9 @@ def main() -> None:
         parser.error(f"--runs must be >= 1, got {args.runs}")
     if args.fusion_rounds < 1:
         parser.error(f"--fusion-rounds must be >= 1, got {args.fusion_rounds}")
+    programs = _common.choose_names(parser, args.program_names, list(PROGRAMS), "--program-names")
+    if args.env is not None and parts != ["programs"]:
+        parser.error("--env measures the programs only: pass --parts programs")
     if args.worker is not None and args.worker not in OPTION_SETS:
         parser.error(f"--worker {args.worker!r}: not an option set")
     _common.setup_process(host_devices=1, compilation_cache=False)
@@ -353,15 +384,20 @@ def main() -> None:
         (row,) = measure_options(chunk, args.variant, options, args.rounds, args.runs)
         print(json.dumps(row), flush=True)
         return
-    cli_round = _setup(args.variant, total_steps=21_000, eval_every=5_000)  # the peers' run
+    if args.env is None:
+        cli_round = _setup(args.variant, total_steps=21_000, eval_every=5_000)  # the peers' run
+    else:
+        cli_round = _row_config(parser, args.env, args.variant)
     report: dict[str, Any] = {
         "benchmark": "compile_time",
         "machine": machine_info(),
         "variant": args.variant,
+        "env": cli_round.env,
+        "backend": cli_round.backend,
         "parts": parts,
     }
     if "programs" in parts:
-        report["programs"] = measure_programs(cli_round, args.variant)
+        report["programs"] = measure_programs(cli_round, args.variant, programs)
     if "fusions" in parts:
         report["fusion_rounds"] = args.fusion_rounds
         report["fusion_count"] = measure_fusion_count(cli_round, args.variant, args.fusion_rounds)

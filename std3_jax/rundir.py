@@ -270,12 +270,15 @@ def _without_empty(tree: Any) -> Any:
 
 
 def _with_empty(restored: Any, like: Any) -> Any:
-    return jax.tree.map(
-        lambda t, r: np.zeros(t.shape, t.dtype) if t.size == 0 else r,
-        like,
-        restored,
-        is_leaf=lambda x: x is None,
-    )
+    """`restored` with the zero-size leaves of `like` rebuilt. A None in `like` (the
+    contact of a generalized, spring or positional pipeline state) stays None."""
+
+    def fill(template: Any, value: Any) -> Any:
+        if template is None:
+            return None
+        return np.zeros(template.shape, template.dtype) if template.size == 0 else value
+
+    return jax.tree.map(fill, like, restored, is_leaf=lambda x: x is None)
 
 
 def _host(tree: Any) -> Any:

@@ -32,6 +32,7 @@ from flax import struct
 
 import envs
 from envs import EnvInfo
+from envs.registry import PHYSICS_BACKENDS
 from envs.wrappers import FreshAutoResetWrapper
 from std3_jax import buffer, exploration, normalization, roughness, schedules
 from std3_jax.config import TrainConfig
@@ -489,6 +490,22 @@ def update_critic(
 UNROLLED_CRITIC_UPDATES = 4  # policy_delay up to which an update block is straight-line code
 
 
+def unrolls_critic_updates(setup: TrainSetup, collect: bool) -> bool:
+    """Whether an update block's `policy_delay` critic updates are straight-line code.
+
+    Unrolled up to UNROLLED_CRITIC_UPDATES: as a rolled loop, XLA:CPU copies the twin
+    critics' parameters at each iteration (the old ones are still read when the new ones
+    are written); past it, the program's size would grow with `policy_delay`. Not where
+    each update follows a step of a Brax physics env: unrolled, the step and its reset
+    would be compiled `policy_delay` times, and they are most of the program (hopper on
+    mjx: a cold compile of the training chunk in `benchmarks/compile_time.py --env`), while
+    the copy is a small part of a physics step's time.
+    """
+    if setup.config.policy_delay > UNROLLED_CRITIC_UPDATES:
+        return False
+    return not (collect and setup.info.backend in PHYSICS_BACKENDS)
+
+
 def update_block(
     setup: TrainSetup, state: TrainState, collect: bool
 ) -> tuple[TrainState, StepMetrics]:
@@ -500,12 +517,9 @@ def update_block(
             return collect_and_update_critic(setup, state)
         return update_critic(setup, state)
 
-    # Unrolled up to UNROLLED_CRITIC_UPDATES: as a rolled loop, XLA:CPU copies the twin
-    # critics' parameters at each iteration (the old ones are still read when the new ones
-    # are written); past it, the program's size would grow with `policy_delay`.
     delay = setup.config.policy_delay
     state, (critic_losses, qs) = jax.lax.scan(
-        critic_only, state, None, length=delay, unroll=delay <= UNROLLED_CRITIC_UPDATES
+        critic_only, state, None, length=delay, unroll=unrolls_critic_updates(setup, collect)
     )
     key, sample_key, spatial_key = jax.random.split(state.key, 3)
     state = state.replace(key=key)

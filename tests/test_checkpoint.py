@@ -9,10 +9,11 @@ import numpy as np
 import pytest
 from flax import struct
 
-from std3_jax import experiment
+from std3_jax import experiment, trainer
 from std3_jax.config import TrainConfig
 from std3_jax.errors import RunDirError
 from std3_jax.rundir import CheckpointStore
+from std3_jax.variants import make_hyperparams, stack
 
 
 @struct.dataclass
@@ -92,13 +93,13 @@ def test_a_truncated_newest_checkpoint_is_moved_aside(tmp_path):
     assert store.restore_latest(jax.eval_shape(_state), "abc")[0] == 2
 
 
-def test_mjx_env_run_checkpoints_and_resumes(tmp_path):
-    """The swing-up's default MJX backend has a zero-size leaf in its state; a run on it
-    must checkpoint each chunk and resume from there (bit-exact resume is tested on
-    pendulum in test_trainer.py)."""
-    config = TrainConfig(
-        env="inverted_pendulum_swingup",
-        backend="mjx",
+BACKENDS = ["mjx", "generalized", "spring", "positional"]
+
+
+def _tiny_brax_config(backend: str) -> TrainConfig:
+    return TrainConfig(
+        env="inverted_pendulum",
+        backend=backend,
         episode_length=40,
         total_steps=160,
         warmup_steps=100,
@@ -110,6 +111,57 @@ def test_mjx_env_run_checkpoints_and_resumes(tmp_path):
         critic_hidden=(16,),
         use_smoothing=False,
     )
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_the_training_state_of_every_brax_backend_round_trips(tmp_path, backend):
+    """Each backend family's pipeline state, as a resume restores it: mjx's has zero-size
+    leaves, generalized, spring and positional carry `contact=None` (shapes from tracing
+    `init` alone, no compile)."""
+    setup = trainer.make_setup(_tiny_brax_config(backend))
+    keys = jnp.stack([jax.random.PRNGKey(s) for s in (0, 1)])
+    hparams = stack([make_hyperparams(setup.config, "td3")] * 2)
+    like = jax.eval_shape(jax.vmap(lambda k, h: trainer.init(setup, k, h)), keys, hparams)
+    leaves, treedef = jax.tree.flatten(like)
+    state = jax.tree.unflatten(
+        treedef, [np.arange(x.size).reshape(x.shape).astype(x.dtype) for x in leaves]
+    )
+    store = _store(tmp_path)
+    store.save(3, state, "fp")
+    store.wait()
+    step, restored = store.restore_latest(like, "fp")
+    assert step == 3
+    assert jax.tree.structure(restored) == treedef
+    for a, b in zip(jax.tree.leaves(restored), jax.tree.leaves(state), strict=True):
+        np.testing.assert_array_equal(a, b)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_a_run_on_every_brax_backend_checkpoints_and_resumes(tmp_path, backend):
+    """Each backend family's pipeline state: mjx's has a zero-size leaf (orbax does not save
+    it), generalized, spring and positional carry `contact=None`. A run on each must
+    checkpoint each chunk, resume from there and end as the uninterrupted run, row for row
+    (slow: four compiles of a Brax training program; the fast suite resumes the swing-up
+    on mjx end to end and round-trips every backend's state)."""
+    config = _tiny_brax_config(backend)
+    straight = str(tmp_path / "straight")
+    experiment.run(config, "td3", 1, straight, progress=False, make_plots=False)
+    out = str(tmp_path / "run")
+    experiment.run(config, "td3", 1, out, progress=False, make_plots=False, max_chunks=1)
+    first = experiment.read_metrics(os.path.join(out, "metrics.csv"))
+    experiment.run(resume=True, out_dir=out, progress=False, make_plots=False)
+    rows = experiment.read_metrics(os.path.join(out, "metrics.csv"))
+    assert [r["step"] for r in rows] == [130, 160]
+    assert rows[0] == first[0]
+    assert rows == experiment.read_metrics(os.path.join(straight, "metrics.csv"))
+
+
+def test_mjx_env_run_checkpoints_and_resumes(tmp_path):
+    """The swing-up's default MJX backend has a zero-size leaf in its state; a run on it
+    must checkpoint each chunk and resume from there (bit-exact resume is tested on
+    pendulum in test_trainer.py)."""
+    config = _tiny_brax_config("mjx").replace(env="inverted_pendulum_swingup")
     out = str(tmp_path / "run")
     experiment.run(config, "td3", 1, out, progress=False, make_plots=False, max_chunks=1)
     first = experiment.read_metrics(os.path.join(out, "metrics.csv"))

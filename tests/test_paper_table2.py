@@ -197,7 +197,7 @@ def test_unfinished_group_needs_resume(tmp_path):
 
 def test_unknown_env_is_refused():
     with pytest.raises(SystemExit):
-        t2.parse_args(["--scale", "cpu", "--envs", "hopper"])
+        t2.parse_args(["--scale", "cpu", "--envs", "halfcheetah"])
 
 
 def test_unknown_group_is_refused_with_the_valid_ones(capsys):
@@ -419,3 +419,80 @@ def test_the_committed_table_recomputes_from_the_committed_metrics():
     swingup = report["envs"]["inverted_pendulum_swingup"]
     assert swingup["seeds"] == [0, 1, 2, 3, 4, 5] and "pending" not in swingup
     assert [s["seeds"] for s in swingup["seed_sets"]] == [[0, 1, 2], [3, 4, 5]]
+
+
+def _budget_rows(returns_by_seed, eval_every=2_500, last=300_000):
+    """TD3 metrics rows every `eval_every` steps, each seed's return a function of the step."""
+    return [
+        {"step": step, "variant": "td3", "seed": seed, "eval_return": ret(step),
+         "eval_reward_per_step": ret(step) / 1000, "eval_roughness": 0.2 + 0.001 * seed,
+         "eval_smoothness": -0.1, "eval_fft_smoothness": 0.5}
+        for step in range(10_000 + eval_every, last + 1, eval_every)
+        for seed, ret in enumerate(returns_by_seed)
+    ]  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    "slopes, chosen, reached",
+    [
+        ((0.006, 0.004, 0.002), 200_000, True),  # the median seed: 800 at 200k, 1200 at 300k
+        ((0.004, 0.0036, 0.002), 300_000, True),  # median 720 at 200k, 1080 at 300k
+        ((0.003, 0.002, 0.001), 300_000, False),  # median 600 at 300k: not reached
+    ],
+)
+def test_the_budget_is_the_smallest_candidate_whose_median_seed_reaches_the_floor(
+    slopes, chosen, reached
+):
+    rows = _budget_rows([lambda step, a=a: a * step for a in slopes])
+    floor = 1000.0 if chosen == 300_000 else 700.0
+    report = t2.choose_budget(rows, (0, 1, 2), t2.Budget(floor=floor), "hopper")
+    assert report["chosen"] == chosen and report["reached"] is reached
+    at_200k = report["candidates"]["200000"]
+    # The median seed's mean of its 5 best returns in (160 000, 200 000]: its last five.
+    median_slope = sorted(slopes)[1]
+    expected = np.mean([median_slope * s for s in range(190_000, 200_001, 2_500)])
+    assert at_200k["median_seed_return"] == pytest.approx(expected)
+    # At k_e = 2 500 the last 20 % holds 16 evaluations of 200 000 steps, 24 of 300 000.
+    assert at_200k["evaluations_in_window"] == 16
+    assert report["candidates"]["300000"]["evaluations_in_window"] == 24
+    assert at_200k["roughness_mean"] == pytest.approx(0.201)
+    assert at_200k["calibrated_band"] == list(t2.presets.calibrated_thresholds(0.201))
+
+
+def test_the_budget_report_refuses_rows_that_stop_early():
+    rows = _budget_rows([lambda step: step], last=250_000)
+    with pytest.raises(ValueError, match="stop before 300000 steps"):
+        t2.choose_budget(rows, (0,), t2.Budget(floor=1.0), "hopper")
+
+
+def test_a_locomotion_row_trains_only_after_its_budget_is_measured(tmp_path, capsys):
+    plan = t2.SCALES["cpu"]["hopper"]
+    assert plan.budget.chosen is None or plan.budget.chosen in plan.budget.candidates
+    if plan.budget.chosen is None:
+        with pytest.raises(SystemExit, match="budget is not measured yet.*--budget"):
+            t2.main(["--envs", "hopper", "--work", str(tmp_path / "w"),
+                     "--results", str(tmp_path / "r")])  # fmt: skip
+    with pytest.raises(SystemExit):
+        t2.parse_args(["--envs", "pendulum", "--budget"])
+    assert "pendulum has no budget to measure" in capsys.readouterr().err
+    with pytest.raises(ValueError, match="takes total_steps from it"):
+        t2.EnvPlan("hopper", "paper", 3, {"total_steps": 1}, budget=t2.Budget(floor=1.0))
+
+
+def test_a_budget_piece_trains_td3_to_the_largest_candidate_and_reports(tmp_path, monkeypatch):
+    plan = t2.EnvPlan(
+        "pendulum", "paper", seeds=2, budget=t2.Budget(floor=-5000.0, candidates=(300, 400))
+    )
+    monkeypatch.setitem(t2.SCALES["cpu"], "pendulum", plan)
+    work, results = str(tmp_path / "work"), str(tmp_path / "results")
+    t2.main(["--envs", "pendulum", "--budget", *TINY, "--work", work, "--results", results])
+    dest = t2.budget_dir(results, "cpu", "pendulum")
+    assert sorted(os.listdir(dest)) == [
+        "budget.json", "budget.png", "config.json", "metrics.csv", "summary.json", "timing.json"
+    ]  # fmt: skip
+    report = json.loads(_read(os.path.join(dest, "budget.json")))
+    assert report["chosen"] == 300 and report["reached"]
+    rows = read_metrics(os.path.join(dest, "metrics.csv"))
+    assert {r["variant"] for r in rows} == {"td3"} and max(r["step"] for r in rows) == 400
+    assert report == t2.choose_budget(rows, (0, 1), plan.budget, "pendulum")
+    assert t2.load_results(results, "cpu") == {}  # the budget piece is not a row
