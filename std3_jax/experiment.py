@@ -9,11 +9,12 @@ TensorBoard or a notebook plot. A signal only sets a flag the loop reads between
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 import os
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from typing import Any, TypeVar
 
 import jax
@@ -45,6 +46,7 @@ from std3_jax.rundir import (
     check_eval_stream,
     read_metrics,
 )
+from std3_jax.runlock import RunLock
 from std3_jax.trainer import TrainSetup, TrainState, init, make_setup, train_round
 from std3_jax.variants import Variant, make_hyperparams, parse_variants
 
@@ -353,7 +355,7 @@ def run(
     except ValueError as err:
         raise ConfigError(str(err)) from None
     stop = StopFlag()
-    with stop.installed():
+    with stop.installed(), _writer_lock(prepared, log):
         return _run(
             prepared,
             stop,
@@ -366,6 +368,23 @@ def run(
             log or (lambda message: None),
             tensorboard,
         )
+
+
+@contextlib.contextmanager
+def _writer_lock(prepared: Prepared, log: Callable[[str], None] | None) -> Iterator[None]:
+    """Hold the run directory's writer lock while the run trains (process 0 alone writes it,
+    so it alone locks); a second writer gets a `RunDirError`, whatever the first is doing."""
+    if not runtime.is_primary():
+        yield
+        return
+    lock = RunLock(prepared.run_dir.path)
+    took_over = lock.acquire("resume" if prepared.resume else "write")
+    if took_over is not None:
+        (log or print)(f"warning: {took_over}")
+    try:
+        yield
+    finally:
+        lock.release()
 
 
 def _run(

@@ -9,6 +9,7 @@
     DIR/*.png                plots
     DIR/tensorboard/         with --tensorboard: TensorBoard scalars per variant and seed
     DIR/run.log              each session: versions, devices, layout, compile and train times
+    DIR/.lock                the writer's lock while a run trains (`runlock`)
 
 Arrays are saved as host numpy arrays with the padding runs removed, so they carry no device
 placement: any process, with any device count, reads them back and places them itself.
@@ -38,6 +39,7 @@ import orbax.checkpoint as ocp
 
 from std3_jax.config import RENAMED, TrainConfig, from_dict, to_dict
 from std3_jax.errors import ConfigError, RunDirError
+from std3_jax.runlock import LOCK_FILE, check_free
 from std3_jax.sweep import Sweep, as_sweep, keys, label, variant_points
 from std3_jax.variants import Variant, parse_variants
 
@@ -68,7 +70,7 @@ CHECKPOINT_DIR = "checkpoints"
 CORRUPT_DIR = "corrupt_checkpoints"
 PLOT_FILES = ("learning_curves.png", "roughness.png", "smoothing_weight.png", "actions.png")
 RUN_FILES = (CONFIG_FILE, METRICS_FILE, SUMMARY_FILE, POLICY_DIR, CHECKPOINT_DIR, CORRUPT_DIR)
-RUN_FILES += PLOT_FILES + (LOG_FILE, "tensorboard")
+RUN_FILES += PLOT_FILES + (LOG_FILE, "tensorboard", LOCK_FILE)
 
 METRIC_COLUMNS = (
     "step",
@@ -302,10 +304,19 @@ class RunDir:
 
     # ----- checks, before anything is written -----------------------------------------
     def contents(self) -> list[str]:
-        return sorted(os.listdir(self.path)) if os.path.isdir(self.path) else []
+        """The directory's entries but its writer lock (`runlock`), which is no run's file."""
+        if not os.path.isdir(self.path):
+            return []
+        return sorted(e for e in os.listdir(self.path) if e != LOCK_FILE)
 
     def check_new(self, overwrite: bool) -> None:
-        """Raise unless a new run may be written here (nothing is changed)."""
+        """Raise unless a new run may be written here (nothing is changed): nobody trains
+        it, and it is empty or, with `overwrite`, a run directory."""
+        if os.path.isdir(self.path):
+            check_free(self.path, "overwrite" if overwrite else "write")
+        self._check_new_files(overwrite)
+
+    def _check_new_files(self, overwrite: bool) -> None:
         if os.path.exists(self.path) and not os.path.isdir(self.path):
             raise RunDirError(f"{self.path} exists and is not a directory")
         entries = self.contents()
@@ -335,12 +346,14 @@ class RunDir:
             raise RunDirError(f"cannot resume {self.path}: no such directory")
         if not os.path.exists(self.file(CONFIG_FILE)):
             raise RunDirError(f"cannot resume {self.path}: it has no {CONFIG_FILE} (not a run)")
+        check_free(self.path, "resume")
         self._check_writable()
 
     # ----- writing ----------------------------------------------------------------------
     def create(self, overwrite: bool) -> None:
-        """Make the directory, removing a previous run's files first when `overwrite`."""
-        self.check_new(overwrite)
+        """Make the directory, removing a previous run's files first when `overwrite`. The
+        caller holds the directory's writer lock (`runlock.RunLock`)."""
+        self._check_new_files(overwrite)
         try:
             os.makedirs(self.path, exist_ok=True)
         except OSError as err:
