@@ -10,20 +10,21 @@ from typing import Any
 import numpy as np
 
 
-def _pyplot() -> Any:
-    """matplotlib.pyplot on the file-only Agg backend (imported late: only plots need it)."""
-    import matplotlib
+def _figure(**kwargs: Any) -> Any:
+    """A matplotlib `Figure` on its own Agg canvas: files only, without pyplot, so the
+    caller's backend (a notebook's inline one) and its open figures are left alone."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
+    fig = Figure(**kwargs)
+    FigureCanvasAgg(fig)
+    return fig
 
 
 def preload() -> None:
     """Import matplotlib in a background thread now (it takes seconds), so that the plots
     at the end of training do not wait for it."""
-    threading.Thread(target=_pyplot, name="std3-matplotlib", daemon=True).start()
+    threading.Thread(target=_figure, name="std3-matplotlib", daemon=True).start()
 
 
 def _curves(rows: Sequence[dict[str, Any]], variant: str, column: str):
@@ -44,15 +45,14 @@ def write_plots(
     env: str,
 ) -> list[str]:
     """Write learning_curves.png, roughness.png, smoothing_weight.png, actions.png."""
-    plt = _pyplot()
-
     written = []
     for column, fname, ylabel, log in [
         ("eval_return", "learning_curves.png", "evaluation return", False),
         ("eval_roughness", "roughness.png", "roughness ρ̃ (eq. 7)", True),
         ("smoothing_weight", "smoothing_weight.png", "smoothing weight λ_s", False),
     ]:
-        fig, ax = plt.subplots(figsize=(6, 4))
+        fig = _figure(figsize=(6, 4))
+        ax = fig.subplots()
         for variant in variants:
             steps, table = _curves(rows, variant, column)
             if not steps.size:
@@ -69,7 +69,6 @@ def write_plots(
         fig.tight_layout()
         path = os.path.join(out_dir, fname)
         fig.savefig(path, dpi=100)
-        plt.close(fig)
         written.append(path)
     path = os.path.join(out_dir, "actions.png")
     write_action_traces(
@@ -84,8 +83,8 @@ def write_plots(
 
 def write_action_traces(path: str, traces: dict[str, np.ndarray], title: str, ylabel: str) -> None:
     """One line per trace [T] over the time step, saved as a PNG at `path`."""
-    plt = _pyplot()
-    fig, ax = plt.subplots(figsize=(6, 4))
+    fig = _figure(figsize=(6, 4))
+    ax = fig.subplots()
     for label, trace in traces.items():
         ax.plot(trace, label=label)
     ax.set_xlabel("time step")
@@ -94,7 +93,6 @@ def write_action_traces(path: str, traces: dict[str, np.ndarray], title: str, yl
     ax.legend()
     fig.tight_layout()
     fig.savefig(path, dpi=100)
-    plt.close(fig)
 
 
 def exponential_smoothing(values: np.ndarray, alpha: float = 0.1) -> np.ndarray:
@@ -109,9 +107,9 @@ def exponential_smoothing(values: np.ndarray, alpha: float = 0.1) -> np.ndarray:
     return out
 
 
-def _save_beside_roughness(plt: Any, fig: Any, axes: Any, suptitle: str, path: str) -> str:
+def _save_beside_roughness(fig: Any, axes: Any, suptitle: str, path: str) -> str:
     """Finish a two-panel figure over environment steps whose right panel is ρ̃ (log
-    scale), write it to `path` and close it."""
+    scale), and write it to `path`."""
     axes[1].set_ylabel("roughness ρ̃ (eq. 7)")
     axes[1].set_yscale("log")
     for ax in axes:
@@ -120,7 +118,6 @@ def _save_beside_roughness(plt: Any, fig: Any, axes: Any, suptitle: str, path: s
     fig.suptitle(suptitle)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
-    plt.close(fig)
     return path
 
 
@@ -133,9 +130,8 @@ def write_smoothed_curves(
 ) -> str:
     """Fig. 5 of the paper: exponentially smoothed (α) evaluation return (left) and roughness
     ρ̃ (right) per variant, the mean over seeds with a min–max band; written to `path`."""
-    plt = _pyplot()
-
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+    fig = _figure(figsize=(11, 4))
+    axes = fig.subplots(1, 2)
     for variant in variants:
         for ax, column in zip(axes, ("eval_return", "eval_roughness")):
             steps, table = _curves(rows, variant, column)
@@ -148,7 +144,7 @@ def write_smoothed_curves(
     axes[0].set_ylabel("evaluation return")
     axes[0].legend(fontsize=8)
     suptitle = f"{title} (α = {alpha} smoothing; mean, band = min–max over seeds)"
-    return _save_beside_roughness(plt, fig, axes, suptitle, path)
+    return _save_beside_roughness(fig, axes, suptitle, path)
 
 
 def write_adaptive_weights(
@@ -160,10 +156,11 @@ def write_adaptive_weights(
 ) -> str:
     """λ_k (left, log scale) and ρ̃ (right) of each seed of the adaptive `variants` over
     training, with the band [ρ_m, ρ_M] that the schedule steers ρ̃ into (sec. 4.2)."""
-    plt = _pyplot()
+    fig = _figure(figsize=(11, 4))
+    axes = fig.subplots(1, 2)
+    from matplotlib import rcParams
 
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
-    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    colors = rcParams["axes.prop_cycle"].by_key()["color"]
     for color, variant in zip(colors, variants):
         for ax, column in zip(axes, ("smoothing_weight", "eval_roughness")):
             steps, table = _curves(rows, variant, column)
@@ -176,9 +173,7 @@ def write_adaptive_weights(
     axes[0].set_yscale("log")
     for ax in axes:
         ax.legend(fontsize=8)
-    return _save_beside_roughness(
-        plt, fig, axes, f"{title}: adaptive schedule, one line per seed", path
-    )
+    return _save_beside_roughness(fig, axes, f"{title}: adaptive schedule, one line per seed", path)
 
 
 def write_budget_curves(
@@ -191,9 +186,8 @@ def write_budget_curves(
 ) -> str:
     """TD3's evaluation return per seed over training, with the return floor a budget must
     reach and, per candidate budget N, its protocol window (the last T_B of N) shaded."""
-    plt = _pyplot()
-
-    fig, ax = plt.subplots(figsize=(8, 4))
+    fig = _figure(figsize=(8, 4))
+    ax = fig.subplots()
     steps, table = _curves(rows, "td3", "eval_return")
     for i, seed_values in enumerate(table):
         ax.plot(steps, seed_values, lw=1.0, label=f"seed {i}")
@@ -207,7 +201,6 @@ def write_budget_curves(
     ax.legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
-    plt.close(fig)
     return path
 
 
@@ -224,10 +217,8 @@ def write_violins(
       panels: (title, {group label: {metric key: values}}) per row.
       metrics: (metric key, axis label) per column.
     """
-    plt = _pyplot()
-    fig, axes = plt.subplots(
-        len(panels), len(metrics), figsize=(5.5 * len(metrics), 3.2 * len(panels)), squeeze=False
-    )
+    fig = _figure(figsize=(5.5 * len(metrics), 3.2 * len(panels)))
+    axes = fig.subplots(len(panels), len(metrics), squeeze=False)
     for row, (title, groups) in enumerate(panels):
         labels = list(groups)
         for col, (key, axis_label) in enumerate(metrics):
@@ -247,5 +238,4 @@ def write_violins(
     fig.suptitle(suptitle, fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
-    plt.close(fig)
     return path

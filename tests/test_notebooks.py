@@ -24,6 +24,15 @@ SMALL_BUDGETS = {
 }
 
 
+# The figures each notebook shows inline (plt.show() or display): its cells that draw one.
+FIGURES = {
+    "01_quickstart.ipynb": 2,
+    "02_schedules.ipynb": 3,
+    "03_highway.ipynb": 2,
+    "04_sweeps.ipynb": 1,
+}
+
+
 def read(name: str):
     return nbformat.read(os.path.join(NOTEBOOKS, name), as_version=4)
 
@@ -61,3 +70,12 @@ def test_notebook_runs_top_to_bottom(name, tmp_path):
     )
     client.execute()
     assert (tmp_path / "runs").is_dir()
+    images = [
+        out
+        for cell in book.cells
+        if cell.cell_type == "code"
+        for out in cell.outputs
+        if "image/png" in out.get("data", {})
+    ]
+    if name in FIGURES:  # training left the kernel's inline backend alone: its figures show
+        assert len(images) >= FIGURES[name], f"{name}: {len(images)} figures shown"
