@@ -381,8 +381,8 @@ def _parse_value(name: str, raw: str) -> Any:
             raise ValueError(raw)
         return text.lower() in ("true", "1", "yes")
     if name in TUPLE_FIELDS:
-        parts = [p for p in text.replace("x", ",").split(",") if p.strip()]
-        if not parts:
+        parts = text.replace("x", ",").split(",")  # 400,300 or 400x300
+        if not all(p.strip() for p in parts):  # "32,,x", "32,", ""
             raise ValueError(raw)
         return tuple(parse_int(p) for p in parts)
     if name == "backend":

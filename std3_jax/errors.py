@@ -5,6 +5,8 @@ Anything else that reaches `main` is a bug and keeps its traceback.
 
 from __future__ import annotations
 
+import errno
+
 
 class Std3Error(Exception):
     """An expected failure: the CLI prints `error: <message>` and exits with `exit_code`."""
@@ -28,6 +30,30 @@ class ResourceError(Std3Error):
     """The run does not fit this machine (memory), or its devices failed to start."""
 
     exit_code = 4
+
+
+class DiskFullError(ResourceError):
+    """A write failed because the disk (or the file-size limit) is full."""
+
+
+# What a full disk, a quota or `ulimit -f` looks like: the errno of an OSError, or the text
+# of a tensorstore status inside orbax's ValueError (OUT_OF_RANGE … File too large).
+_DISK_FULL_ERRNOS = {errno.ENOSPC, errno.EFBIG, errno.EDQUOT}
+_DISK_FULL_TEXTS = ("No space left on device", "File too large", "Disk quota exceeded")
+
+
+def disk_full_reason(err: BaseException) -> str | None:
+    """The reason, when `err` (or an exception it was raised from) is a full disk."""
+    seen: set[int] = set()
+    while err is not None and id(err) not in seen:
+        seen.add(id(err))
+        if isinstance(err, OSError) and err.errno in _DISK_FULL_ERRNOS:
+            return err.strerror or str(err)
+        for text in _DISK_FULL_TEXTS:
+            if text in str(err):
+                return text
+        err = err.__cause__ or err.__context__
+    return None
 
 
 class NonFiniteLossError(Std3Error, RuntimeError):

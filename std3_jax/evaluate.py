@@ -11,9 +11,11 @@ and a PNG of the action trace for the classic envs.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from typing import Any
 
+MAX_EPISODES = 10_000
 EPISODE_KEY = 12_345  # the episodes' PRNG seed: not one the training evaluations used
 
 
@@ -71,8 +73,17 @@ def check_render_path(path: str, env_name: str) -> str:
     from std3_jax.errors import ConfigError
 
     kind = render_kind(env_name)
+    if not path.strip():
+        raise ConfigError(f"--render must be a non-empty path (a .{kind} file for {env_name})")
     if not path.endswith(f".{kind}"):
         raise ConfigError(f"--render for {env_name} writes a .{kind} file, got {path!r}")
+    folder = os.path.dirname(os.path.abspath(path))
+    if os.path.isdir(path):
+        raise ConfigError(f"--render {path} is a directory; give a file name in it")
+    if not os.path.isdir(folder):
+        raise ConfigError(f"--render {path}: the folder {folder} does not exist")
+    if not os.access(folder, os.W_OK | os.X_OK):
+        raise ConfigError(f"--render {path}: the folder {folder} is not writable")
     return kind
 
 
@@ -106,8 +117,11 @@ def main(argv: list[str] | None = None) -> int:
     from std3_jax.errors import ConfigError, Std3Error
 
     try:
-        if args.episodes < 1:
-            raise ConfigError(f"--episodes must be a positive integer, got {args.episodes}")
+        if not 1 <= args.episodes <= MAX_EPISODES:
+            raise ConfigError(
+                f"--episodes must be in [1, {MAX_EPISODES}] (they run at once, side by side), "
+                f"got {args.episodes}"
+            )
         return _main(args)
     except Std3Error as err:
         print(f"error: {err}", file=sys.stderr)
@@ -129,7 +143,7 @@ def _main(args: argparse.Namespace) -> int:
     spec = RunDir(args.run_dir).read_spec()
     variant, seed = choose_run(spec, args.variant, args.seed)
     config = spec.config
-    if args.render:
+    if args.render is not None:
         check_render_path(args.render, config.env)  # before anything compiles
     policy = load_policy(args.run_dir, variant, seed)
     env, info = make_env(config)
@@ -152,7 +166,7 @@ def _main(args: argparse.Namespace) -> int:
         "pooled: "
         + " | ".join(f"{n} {x.mean():.5g} ± {x.std():.2g}" for n, x in zip(names, pooled))
     )
-    if args.render:
+    if args.render is not None:
         states, actions = rollout(env, policy, keys[0], info.episode_length)
         render(args.render, config.env, env, states, actions)
         print(f"rendered episode 0 to {args.render}")

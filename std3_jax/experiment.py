@@ -23,7 +23,14 @@ import numpy as np
 from std3_jax import plots, runtime, summary
 from std3_jax import sweep as sweep_lib
 from std3_jax.config import TrainConfig
-from std3_jax.errors import ConfigError, ResourceError, RunDirError
+from std3_jax.errors import (
+    ConfigError,
+    DiskFullError,
+    ResourceError,
+    RunDirError,
+    Std3Error,
+    disk_full_reason,
+)
 from std3_jax.interrupts import StopFlag, overlapped, wait
 from std3_jax.loop import (
     Hook,
@@ -38,8 +45,12 @@ from std3_jax.loop import (
     unpad_runs,
 )
 from std3_jax.machine import library_versions, machine_info
+from std3_jax.metrics_file import MetricsCheck
 from std3_jax.rundir import (
+    CHECKPOINT_DIR,
+    CONFIG_FILE,
     METRIC_COLUMNS,
+    METRICS_FILE,
     CheckpointStore,
     RunDir,
     RunSpec,
@@ -101,6 +112,13 @@ def make_spec(
             f"{len(parsed)} variants × {len(grid_points)} sweep points × {seeds} seeds is more "
             f"than {MAX_RUNS} runs"
         )
+    for key in sweep_lib.keys(grid):
+        if all(variant.ignores(key) for variant in parsed):
+            raise ConfigError(
+                f"the sweep over {key} changes no run: none of the variants "
+                f"{', '.join(v.name for v in parsed)} reads {key}; add a variant that does "
+                "or drop the sweep"
+            )
     for variant in parsed:
         for point in grid_points:
             # a value out of range, or a variant the static switches cannot train, is an
@@ -185,6 +203,8 @@ class Prepared:
     devices: list[jax.Device]
     resume: bool
     overwrite: bool
+    # A resume's metrics.csv as checked before anything is written (repairs included).
+    metrics: MetricsCheck | None = None
 
     @property
     def layout(self) -> runtime.RunLayout:
@@ -245,6 +265,7 @@ def prepare_resume(out_dir: str, total_steps: int | None = None) -> Prepared:
     run_dir.check_resumable()
     spec = run_dir.read_spec()
     check_eval_stream(spec, run_dir.path)
+    metrics = run_dir.check_metrics(spec)  # before the extended config is written
     if total_steps is not None and total_steps != spec.config.total_steps:
         if total_steps < spec.config.total_steps:
             raise ConfigError(
@@ -269,6 +290,7 @@ def prepare_resume(out_dir: str, total_steps: int | None = None) -> Prepared:
             f"{spec.config.env!r}: recorded {spec.env}, built {recorded.env}"
         )
     prepared = Prepared(run_dir, spec, setup, devices, resume=True, overwrite=False)
+    prepared.metrics = metrics
     check_memory(spec.config, setup, *prepared.memory_share())
     return prepared
 
@@ -347,6 +369,7 @@ def run(
                 exact=exact,
                 first_seed=first_seed,
             )
+    protocol_given = summary_best is not None or summary_last_fraction is not None
     default_best, default_last = summary.default_protocol(prepared.spec.config.env)
     summary_best = default_best if summary_best is None else summary_best
     summary_last_fraction = default_last if summary_last_fraction is None else summary_last_fraction
@@ -355,8 +378,8 @@ def run(
     except ValueError as err:
         raise ConfigError(str(err)) from None
     stop = StopFlag()
-    with stop.installed(), _writer_lock(prepared, log):
-        return _run(
+    with stop.installed(), _writer_lock(prepared, log), _disk_full_is_one_line(prepared):
+        result = _run(
             prepared,
             stop,
             progress,
@@ -368,6 +391,68 @@ def run(
             log or (lambda message: None),
             tensorboard,
         )
+        protocol = result.get("protocol", {})
+        recorded = (protocol.get("best"), protocol.get("last_fraction"))
+        if (
+            protocol_given
+            and runtime.is_primary()
+            and "variants" in result
+            and recorded != (summary_best, summary_last_fraction)
+        ):  # a finished run, summarised again from its metrics.csv
+            result = resummarize(prepared.run_dir, summary_best, summary_last_fraction)
+        return result
+
+
+def resummarize(run_dir: RunDir, best: int, last_fraction: float) -> dict[str, Any]:
+    """summary.json of a finished run recomputed with another protocol (B, T_B/T_M) from its
+    metrics.csv; its timing and machine are kept."""
+    spec = run_dir.read_spec()
+    result = run_dir.read_summary()
+    result.update(
+        summary.summarize(
+            run_dir.read_metrics(),
+            spec.variant_names,
+            list(spec.seeds),
+            spec.config.total_steps,
+            best=best,
+            last_fraction=last_fraction,
+            sweep=spec.sweep,
+        )
+    )
+    run_dir.write_summary(result)
+    print(f"{run_dir.file('summary.json')}: summarised again (best {best}, last {last_fraction})")
+    return result
+
+
+@contextlib.contextmanager
+def _disk_full_is_one_line(prepared: Prepared) -> Iterator[None]:
+    """A write that fails for a full disk anywhere (config, metrics, a checkpoint written in
+    the background, the policy) becomes a `DiskFullError` that says what is still saved."""
+    try:
+        yield
+    except Std3Error:
+        raise
+    except Exception as err:
+        reason = disk_full_reason(err)
+        if reason is None:
+            raise
+        run_dir = prepared.run_dir
+        saved = sorted(int(n) for n in _listdir(run_dir.file(CHECKPOINT_DIR)) if n.isdigit())
+        if not os.path.exists(run_dir.file(CONFIG_FILE)):
+            then = "nothing was written: free space, then run the same command again"
+        else:
+            kept = f"its checkpoint of chunk {saved[-1]}" if saved else "no chunk's checkpoint"
+            then = f"{kept} is kept: free space, then continue with --resume {run_dir.path}"
+        raise DiskFullError(
+            f"the disk is full ({reason}) while writing {run_dir.path}; {then}"
+        ) from None
+
+
+def _listdir(path: str) -> list[str]:
+    try:
+        return os.listdir(path)
+    except OSError:
+        return []
 
 
 @contextlib.contextmanager
@@ -418,25 +503,42 @@ def _run(
             lambda x: jax.ShapeDtypeStruct((num_runs, *x.shape[1:]), x.dtype),
             jax.eval_shape(vmapped_init, keys, hparams),
         )
-        restored = store.restore_latest(like, spec.fingerprint())
+        check = prepared.metrics or run_dir.check_metrics(spec)
+        restored, dropped = _restore_for_resume(run_dir, store, spec, like, check)
         if restored is not None:
             first_chunk, host_state = restored
-            if first_chunk > config.num_chunks:
-                raise RunDirError(
-                    f"{run_dir.path} has a checkpoint of chunk {first_chunk}, past the "
-                    f"{config.num_chunks} chunks of total_steps={config.total_steps}"
-                )
             state = jax.device_put(pad_runs(host_state, prepared.num_padded), sharding)
-        done = first_chunk == config.num_chunks
-        if done and run_dir.has_policy() and os.path.exists(run_dir.file("summary.json")):
+        finished = run_dir.has_policy() and run_dir.summary_readable() and not check.notes()
+        if (
+            finished
+            and check.complete_through == config.total_steps
+            and (restored is None or first_chunk == config.num_chunks)
+        ):
             store.close()
             print(f"{run_dir.path} is already trained to {config.total_steps} steps")
             return run_dir.read_summary()
+        if restored is None and check.rows:
+            log(
+                f"warning: {run_dir.file(CHECKPOINT_DIR)} holds no readable checkpoint at or "
+                f"before step {check.complete_through} (the last whole step of metrics.csv); "
+                "training again from the start, which recomputes its rows"
+            )
+        restored_step = config.warmup_steps + first_chunk * config.eval_every
+        for note in check.notes():
+            log(f"repaired {note}")
         # Only now does the directory change: the extended config, the rows to recompute.
         with stop.critical():
             if primary:
+                run_dir.remove_temporary()
                 run_dir.write_spec(spec)
-                run_dir.keep_metrics_through(config.warmup_steps + first_chunk * config.eval_every)
+                run_dir.keep_metrics_through(restored_step, check.rows)
+                if dropped:
+                    store.delete_after(first_chunk)
+                    log(
+                        f"resuming from checkpoint {first_chunk} (env step {restored_step}): "
+                        f"metrics.csv lacks rows past it; deleted the later checkpoints "
+                        f"{', '.join(map(str, dropped))}, which are trained again"
+                    )
     else:
         with stop.critical():
             if primary:
@@ -546,6 +648,36 @@ def _run(
             run_dir, spec, state, summary_best, summary_last_fraction, make_plots, elapsed,
             None if last is None else last.eval, timing,
         )  # fmt: skip
+
+
+def _restore_for_resume(
+    run_dir: RunDir, store: CheckpointStore, spec: RunSpec, like: Any, check: MetricsCheck
+) -> tuple[tuple[int, Any] | None, list[int]]:
+    """The checkpoint a resume continues from: the newest readable one whose chunks all have
+    their rows in metrics.csv (`check`), and the later checkpoints it supersedes."""
+    config = spec.config
+    through = (
+        0
+        if check.complete_through is None
+        else (check.complete_through - config.warmup_steps) // config.eval_every
+    )
+    restored = store.restore_latest(like, spec.fingerprint(), through=through)
+    if restored is not None and restored[0] > config.num_chunks:
+        store.close()
+        raise RunDirError(
+            f"{run_dir.path} has a checkpoint of chunk {restored[0]}, past the "
+            f"{config.num_chunks} chunks of total_steps={config.total_steps}"
+        )
+    later = [step for step in store.steps() if step > through]
+    if later and restored is None and not check.rows:
+        store.close()
+        raise RunDirError(
+            f"{run_dir.file(METRICS_FILE)} is missing or holds no whole chunk, but "
+            f"{run_dir.file(CHECKPOINT_DIR)} holds checkpoints up to chunk {later[-1]}; "
+            f"restore metrics.csv from a copy, or train afresh with --out {run_dir.path} "
+            "--overwrite"
+        )
+    return restored, later
 
 
 def _timed(fn: Callable[[], T]) -> tuple[T, float]:

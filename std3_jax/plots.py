@@ -44,7 +44,8 @@ def write_plots(
     action_traces: dict[str, np.ndarray],
     env: str,
 ) -> list[str]:
-    """Write learning_curves.png, roughness.png, smoothing_weight.png, actions.png."""
+    """Write learning_curves.png, roughness.png, smoothing_weight.png and, given traces,
+    actions.png."""
     written = []
     for column, fname, ylabel, log in [
         ("eval_return", "learning_curves.png", "evaluation return", False),
@@ -70,6 +71,8 @@ def write_plots(
         path = os.path.join(out_dir, fname)
         fig.savefig(path, dpi=100)
         written.append(path)
+    if not action_traces:  # no chunk trained in this process: keep the traces drawn before
+        return written
     path = os.path.join(out_dir, "actions.png")
     write_action_traces(
         path,

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from collections.abc import Callable
 from typing import Any
 
@@ -29,13 +30,19 @@ def choose_run(spec: Any, variant: str | None, seed: int | None) -> tuple[str, i
     if variant not in spec.labels:
         raise ConfigError(f"no variant {variant!r} in the run; it has: {', '.join(spec.labels)}")
     seed = spec.seeds[0] if seed is None else seed
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)):
+        raise ConfigError(
+            f"seed must be an integer, got {seed!r} ({type(seed).__name__}); its seeds are "
+            f"{list(spec.seeds)}"
+        )
+    seed = int(seed)
     if seed not in spec.seeds:
         raise ConfigError(f"no seed {seed} in the run; its seeds are {list(spec.seeds)}")
     return variant, seed
 
 
 def load_policy(
-    run_dir: str, variant: str | None = None, seed: int | None = None
+    run_dir: str | os.PathLike[str], variant: str | None = None, seed: int | None = None
 ) -> Callable[[jax.Array], jax.Array]:
     """The deterministic policy μ of one run, in the environment's own units.
 
@@ -51,7 +58,9 @@ def load_policy(
         (`std3_s_lin[lin_max_weight=0.4]`); may be omitted when the run has only one.
       seed: which seed of that variant; None: the run's first (0 unless `--first-seed`).
 
-    A variant or seed the run does not have raises a `ConfigError` naming what it has.
+    A variant or seed the run does not have raises a `ConfigError` naming what it has; an
+    observation whose last axis is not the env's observation size raises a ValueError
+    (when the policy is traced, so at no cost inside `jax.jit`).
     """
     directory = RunDir(run_dir)
     spec = directory.read_spec()
@@ -69,8 +78,15 @@ def load_policy(
     normalize = config.normalize_obs
     clip = config.obs_clip
 
+    size = spec.env.get("observation_size")
+
     def policy(obs: jax.Array) -> jax.Array:
         obs = jnp.asarray(obs, jnp.float32)
+        if size is not None and (obs.ndim == 0 or obs.shape[-1] != size):
+            raise ValueError(
+                f"the policy of {spec.config.env} takes observations of shape [{size}] or "
+                f"[..., {size}], got {tuple(obs.shape)}"
+            )
         if normalize:
             obs = normalization.normalize_obs(rms, obs, clip)
         return to_env_units(actor.apply(params, obs), low, high)

@@ -19,6 +19,7 @@ appended to.
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import dataclasses
 import datetime
@@ -28,7 +29,9 @@ import io
 import json
 import logging
 import os
+import re
 import shutil
+import sys
 import time
 from collections.abc import Sequence
 from typing import Any
@@ -39,12 +42,14 @@ import orbax.checkpoint as ocp
 
 from std3_jax.config import RENAMED, TrainConfig, from_dict, to_dict
 from std3_jax.errors import ConfigError, RunDirError
+from std3_jax.metrics_file import MetricsCheck, check_metrics, read_metrics
 from std3_jax.runlock import LOCK_FILE, check_free
 from std3_jax.sweep import Sweep, as_sweep, keys, label, variant_points
 from std3_jax.variants import Variant, parse_variants
 
-# orbax logs every save at INFO/WARNING through absl; the progress bar says enough.
-logging.getLogger("absl").setLevel(logging.ERROR)
+# orbax logs every save at INFO/WARNING through absl, and an ERROR for each unreadable file
+# it meets, where a failure also raises: the progress bar and our one-line warnings say enough.
+logging.getLogger("absl").setLevel(logging.CRITICAL)
 log = logging.getLogger(__name__)
 
 SCHEMA_VERSION = 1
@@ -85,8 +90,6 @@ METRIC_COLUMNS = (
     "critic_loss",
     "actor_loss",
 )
-_INT_COLUMNS = ("step", "seed")
-_STR_COLUMNS = ("variant",)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -147,6 +150,10 @@ class RunSpec:
             }
             for r in self.run_records()
         ]
+
+    def metrics_header(self) -> list[str]:
+        """metrics.csv's columns: the step, each run's key columns, the metrics."""
+        return ["step", *self.metric_keys()[0], *METRIC_COLUMNS[3:]]
 
     def run_configs(self) -> list[TrainConfig]:
         """The config of each run on the run axis, in order."""
@@ -255,14 +262,30 @@ def _migrate_v0(values: dict[str, Any], variants: Sequence[Variant]) -> dict[str
     return values
 
 
+_TMP_SUFFIX = re.compile(r"\.tmp-\d+$")
+
+
 def write_atomic(path: str, text: str) -> None:
-    """Write `text` to `path` through a temporary file and a rename: never half written."""
+    """Write `text` to `path` through a temporary file (`PATH.tmp-PID`) and a rename: never
+    half written. A failed write removes its temporary file; one left by a killed process
+    is recognised by `is_temporary` and removed by the next writer."""
     tmp = f"{path}.tmp-{os.getpid()}"
-    with open(tmp, "w", newline="") as f:
-        f.write(text)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
+    try:
+        with open(tmp, "w", newline="") as f:
+            f.write(text)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.remove(tmp)
+        raise
+
+
+def is_temporary(name: str) -> bool:
+    """Whether `name` is a `write_atomic` temporary file of a run file (config.json,
+    summary.json): never a file of its own, and stale once no writer holds the lock."""
+    return bool(_TMP_SUFFIX.search(name)) and _TMP_SUFFIX.sub("", name) in RUN_FILES
 
 
 def _without_empty(tree: Any) -> Any:
@@ -291,9 +314,13 @@ def _host(tree: Any) -> Any:
 class RunDir:
     """Reads and writes the files of one run directory (see the module docstring)."""
 
-    def __init__(self, path: str) -> None:
+    def __init__(self, path: str | os.PathLike[str]) -> None:
+        if isinstance(path, os.PathLike):
+            path = os.fspath(path)
         if not isinstance(path, str) or not path.strip():
-            raise RunDirError("the run directory must be a non-empty path")
+            raise RunDirError(
+                f"the run directory must be a non-empty path (a str or pathlib.Path), got {path!r}"
+            )
         self.path = os.path.abspath(os.path.expanduser(path))
 
     def file(self, name: str) -> str:
@@ -304,10 +331,18 @@ class RunDir:
 
     # ----- checks, before anything is written -----------------------------------------
     def contents(self) -> list[str]:
-        """The directory's entries but its writer lock (`runlock`), which is no run's file."""
+        """The directory's entries but its writer lock (`runlock`) and the temporary files
+        a killed writer left (`is_temporary`), which are no run's files."""
         if not os.path.isdir(self.path):
             return []
-        return sorted(e for e in os.listdir(self.path) if e != LOCK_FILE)
+        return sorted(e for e in os.listdir(self.path) if e != LOCK_FILE and not is_temporary(e))
+
+    def remove_temporary(self) -> None:
+        """Remove the temporary files a killed writer left; the caller holds the lock."""
+        for name in os.listdir(self.path):
+            if is_temporary(name):
+                with contextlib.suppress(FileNotFoundError):
+                    os.remove(self.file(name))
 
     def check_new(self, overwrite: bool) -> None:
         """Raise unless a new run may be written here (nothing is changed): nobody trains
@@ -326,7 +361,7 @@ class RunDir:
                 f"{self.path} is not empty ({shown}); pass --overwrite to replace the run "
                 f"there, or --resume {self.path} to continue it"
             )
-        foreign = [e for e in entries if e not in RUN_FILES and not e.startswith(CONFIG_FILE)]
+        foreign = [e for e in entries if e not in RUN_FILES]
         if foreign and overwrite:
             raise RunDirError(
                 f"{self.path} holds files that are not a run's ({', '.join(foreign[:4])}); "
@@ -358,6 +393,7 @@ class RunDir:
             os.makedirs(self.path, exist_ok=True)
         except OSError as err:
             raise RunDirError(f"cannot create {self.path}: {err.strerror}") from None
+        self.remove_temporary()
         for name in self.contents():
             target = self.file(name)
             if os.path.isdir(target):
@@ -399,9 +435,23 @@ class RunDir:
         path = self.file(METRICS_FILE)
         return read_metrics(path) if os.path.exists(path) else []
 
-    def keep_metrics_through(self, step: int) -> None:
-        """Drop the rows after env step `step` (those of chunks a resume recomputes)."""
-        rows = [r for r in self.read_metrics() if r["step"] <= step]
+    def check_metrics(self, spec: RunSpec) -> MetricsCheck:
+        """metrics.csv checked against `spec` before a resume (`metrics_file.check_metrics`):
+        a `RunDirError` where it cannot be repaired safely; nothing is changed."""
+        runs = [tuple(keys.values()) for keys in spec.metric_keys()]
+        config = spec.config
+        return check_metrics(
+            self.file(METRICS_FILE),
+            spec.metrics_header(),
+            runs,
+            config.warmup_steps + config.eval_every,
+            config.eval_every,
+        )
+
+    def keep_metrics_through(self, step: int, rows: Sequence[dict[str, Any]] | None = None) -> None:
+        """Keep the rows up to env step `step` and drop the later ones (those of chunks a
+        resume recomputes); `rows`: the file's rows as `check_metrics` repaired them."""
+        rows = [r for r in (self.read_metrics() if rows is None else rows) if r["step"] <= step]
         if not rows:  # the next append writes the header, with the run's own columns
             if os.path.exists(self.file(METRICS_FILE)):
                 os.remove(self.file(METRICS_FILE))
@@ -424,6 +474,13 @@ class RunDir:
     def read_summary(self) -> dict[str, Any]:
         with open(self.file(SUMMARY_FILE)) as f:
             return json.load(f)
+
+    def summary_readable(self) -> bool:
+        """Whether summary.json is there and a JSON object (else a finish rewrites it)."""
+        try:
+            return isinstance(self.read_summary(), dict)
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError):
+            return False
 
     # ----- arrays -----------------------------------------------------------------------
     def save_policy(self, tree: Any) -> None:
@@ -454,6 +511,7 @@ def _this_process_only() -> ocp.options.MultiprocessingOptions:
 
 
 def _checkpointer() -> ocp.StandardCheckpointer:
+    _drop_reports_of_abandoned_io()
     return ocp.StandardCheckpointer(multiprocessing_options=_this_process_only())
 
 
@@ -467,6 +525,7 @@ class CheckpointStore:
             max_to_keep=max_to_keep, create=True, multiprocessing_options=_this_process_only()
         )
         self.manager = ocp.CheckpointManager(directory, options=options)
+        _drop_reports_of_abandoned_io()
 
     def steps(self) -> list[int]:
         """The chunks on disk, once the checkpoint being written (if any) is complete."""
@@ -491,14 +550,19 @@ class CheckpointStore:
         """Block until the checkpoint being written, if any, is complete on disk."""
         self.manager.wait_until_finished()
 
-    def restore_latest(self, like: Any, fingerprint: str) -> tuple[int, Any] | None:
-        """The newest readable checkpoint as (chunk, host state shaped like `like`).
+    def restore_latest(
+        self, like: Any, fingerprint: str, through: int | None = None
+    ) -> tuple[int, Any] | None:
+        """The newest readable checkpoint (of chunk `through` or before, if given) as
+        (chunk, host state shaped like `like`).
 
         An unreadable checkpoint is moved to `corrupt_checkpoints/` and the one before it
         tried. A readable one written for another spec is an error. None: no checkpoint.
         """
         abstract = _without_empty(jax.tree.map(lambda x: np.empty(x.shape, x.dtype), like))
         for step in reversed(self.steps()):
+            if through is not None and step > through:
+                continue
             try:  # the fingerprint first: another config's state need not even be readable
                 meta = self.manager.restore(
                     step, args=ocp.args.Composite(meta=ocp.args.JsonRestore())
@@ -523,12 +587,22 @@ class CheckpointStore:
             return step, _with_empty(state, like)
         return None
 
+    def delete_after(self, chunk: int) -> list[int]:
+        """Delete the checkpoints of chunks after `chunk` (a resume from `chunk` rewrites
+        them); returns their chunks."""
+        later = [step for step in self.steps() if step > chunk]
+        for step in later:
+            self.manager.delete(step)
+        return later
+
     def _warn_unreadable(self, step: int, err: Exception) -> None:
         if jax.process_index() != 0:  # process 0 sets it aside; the others skip it too
             return
         moved = self._set_aside(step)
-        log.warning("checkpoint %s is unreadable (%s); moved to %s", step, err, moved)
-        print(f"warning: checkpoint {step} is unreadable; moved it to {moved}")
+        log.info("checkpoint %s is unreadable (%s); moved to %s", step, err, moved)
+        reason = str(err).splitlines()[0] if str(err) else type(err).__name__
+        reason = reason if len(reason) <= 100 else reason[:97] + "..."
+        print(f"warning: checkpoint {step} is unreadable ({reason}); moved it to {moved}")
 
     def _set_aside(self, step: int) -> str:
         os.makedirs(self.corrupt_directory, exist_ok=True)
@@ -541,20 +615,28 @@ class CheckpointStore:
         self.manager.close()
 
 
+@functools.cache
+def _drop_reports_of_abandoned_io() -> None:
+    """Silence what the abandoned reads and writes of a failed restore or save report.
+
+    When one array of a checkpoint cannot be read or written (damage, a full disk), orbax's
+    call ends and closes its event loop while tensorstore still completes the other array
+    operations; each then reports "Event loop is closed" as an unraisable exception: tens to
+    hundreds of tracebacks after our one line. This hook drops exactly those and passes
+    every other one on; it is installed once, by the first checkpoint store or checkpointer.
+    """
+    previous = sys.unraisablehook
+
+    def hook(unraisable: Any) -> None:
+        value = unraisable.exc_value
+        if isinstance(value, RuntimeError) and str(value) == "Event loop is closed":
+            return
+        previous(unraisable)
+
+    sys.unraisablehook = hook
+
+
 def _check_shapes(restored: Any, abstract: Any) -> None:
     for got, want in zip(jax.tree.leaves(restored), jax.tree.leaves(abstract)):
         if got.shape != want.shape or got.dtype != want.dtype:
             raise ValueError(f"leaf {got.shape} {got.dtype} != {want.shape} {want.dtype}")
-
-
-def read_metrics(path: str) -> list[dict[str, Any]]:
-    """Rows of a metrics.csv, numbers converted."""
-    with open(path, newline="") as f:
-        rows = list(csv.DictReader(f))
-    for r in rows:
-        for k in r:
-            if k in _INT_COLUMNS:
-                r[k] = int(float(r[k]))
-            elif k not in _STR_COLUMNS:
-                r[k] = float(r[k])
-    return rows

@@ -160,6 +160,7 @@ def pool_best(
             "final_return": float(values["return"][-1]),
             "final_roughness": float(values["roughness"][-1]),
             "final_step": int(steps[-1]),
+            "num_selected": int(idx.size),  # < best when the window holds fewer evaluations
         }
     return {name: np.asarray(v) for name, v in pooled.items()}, per_seed
 
@@ -187,10 +188,10 @@ def _pooled_stats(
 
 def format_table(summary: dict[str, Any], env: str) -> str:
     """A paper-style table: return and roughness (mean ± std) with % change vs TD3."""
+    best, last = summary["protocol"]["best"], summary["protocol"]["last_fraction"]
     lines = [
-        f"{env}: best {summary['protocol']['best']} evaluations in the last "
-        f"{summary['protocol']['last_fraction']:.0%} of training (ranked by reward per step), "
-        "pooled over seeds",
+        f"{env}: best {_count(best, 'evaluation')} in the last {last:.0%} of training "
+        "(ranked by reward per step), pooled over seeds",
     ]
     width = max([14, *(len(name) for name in summary["variants"])])
     lines.append(
@@ -204,4 +205,22 @@ def format_table(summary: dict[str, Any], env: str) -> str:
             f"{name:<{width}} {s['return_mean']:>11.1f} ± {s['return_std']:<6.1f} {fmt(d_ret):>10} "
             f"{s['roughness_mean']:>12.5f} ± {s['roughness_std']:<7.5f} {fmt(d_rough):>10}"
         )
+    selected = [
+        seed["num_selected"]
+        for stats in summary["variants"].values()
+        for seed in stats["per_seed"].values()
+        if "num_selected" in seed
+    ]
+    if selected and min(selected) < best:
+        fewest = min(selected)
+        taken = "it is" if fewest == 1 else "they are"
+        lines.append(
+            f"note: a seed has only {_count(fewest, 'evaluation')} in the last {last:.0%} of "
+            f"training, fewer than the {best} the protocol ranks, so {taken} all taken; "
+            "evaluate more often (--eval-every) for a selection"
+        )
     return "\n".join(lines)
+
+
+def _count(n: int, noun: str) -> str:
+    return f"{n} {noun}" if n == 1 else f"{n} {noun}s"

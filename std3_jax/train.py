@@ -212,7 +212,16 @@ def resolve(args: argparse.Namespace):
         changes["eval_every"] = eval_every
     if args.backend is not None:
         changes["backend"] = args.backend
-    changes.update(parse_overrides(args.set))  # applied together, then validated once
+    overrides = parse_overrides(args.set)
+    for key in overrides:
+        if key in changes:
+            flag = "--" + key.replace("_", "-")
+            raise ConfigError(f"{flag} and --set {key}=… both set {key}; give one of them")
+    swept = {spec.split("=", 1)[0].strip().replace("-", "_") for spec in args.sweep or ()}
+    for key in overrides:
+        if key in swept:
+            raise ConfigError(f"--set {key}=… and --sweep {key}=… both set {key}; give one")
+    changes.update(overrides)  # applied together, then validated once
     variants = parse_variants(args.variant if args.variant is not None else DEFAULT_VARIANTS)
     config = config.replace(**with_default_switches(changes, variants))
     seeds = _int_flag("--seeds", args.seeds) or DEFAULT_SEEDS
@@ -269,7 +278,14 @@ def main(argv: list[str] | None = None) -> int:
 
 def _main(args: argparse.Namespace) -> int:
     from std3_jax import experiment, runtime, summary
-    from std3_jax.errors import EXIT_INTERRUPTED, ConfigError, RunDirError, Std3Error
+    from std3_jax.errors import (
+        EXIT_INTERRUPTED,
+        ConfigError,
+        ResourceError,
+        RunDirError,
+        Std3Error,
+        disk_full_reason,
+    )
     from std3_jax.sweep import parse_sweep, points
 
     def log(message: str) -> None:
@@ -337,7 +353,7 @@ def _main(args: argparse.Namespace) -> int:
         return err.exit_code
     except OSError as err:  # the disk, not the code: full, read-only, permissions
         print(f"error: {err.strerror or err}: {err.filename or ''}".rstrip(": "), file=sys.stderr)
-        return RunDirError.exit_code
+        return ResourceError.exit_code if disk_full_reason(err) else RunDirError.exit_code
     if "variants" in result:
         print(summary.format_table(result, config.env))
     if process != 0:

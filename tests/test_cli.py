@@ -90,6 +90,28 @@ BAD_INPUTS = [
         CONFIG,
         "--process-id must be in [0, 2), got 2",
     ),
+    (["--set", "critic_hidden=32,,x"], CONFIG, "critic_hidden expects comma-separated positive"),
+    (["--set", "actor_hidden=64,"], CONFIG, "actor_hidden expects comma-separated positive"),
+    (
+        ["--total-steps", "2000", "--set", "total_steps=3500"],
+        CONFIG,
+        "--total-steps and --set total_steps=… both set total_steps; give one of them",
+    ),
+    (
+        ["--env", "hopper", "--backend", "spring", "--set", "backend=mjx"],
+        CONFIG,
+        "--backend and --set backend=… both set backend",
+    ),
+    (
+        ["--set", "fix_weight=0.5", "--sweep", "fix_weight=0.1,0.2"],
+        CONFIG,
+        "--set fix_weight=… and --sweep fix_weight=… both set fix_weight",
+    ),
+    (
+        ["--variant", "td3,std3_c_lin", "--sweep", "fix_weight=0.1,0.2"],
+        CONFIG,
+        "the sweep over fix_weight changes no run: none of the variants td3, std3_c_lin reads",
+    ),
     (["--out="], CONFIG, "--out must be a non-empty path"),
     (["--resume="], CONFIG, "--resume must be a non-empty path"),
     (["--resume", "/no/such/run"], RUNDIR, "cannot resume /no/such/run: no such directory"),
@@ -138,6 +160,7 @@ def _spec_json(**changes) -> str:
         "variants": ["td3"],
         "seeds": [0],
         "env": {},
+        "eval_stream": 2,
     }
     meta.update(changes)
     return json.dumps(meta)

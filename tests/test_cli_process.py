@@ -299,7 +299,7 @@ def test_a_truncated_newest_checkpoint_is_set_aside_and_the_run_resumes_to_the_e
                 f.truncate(os.path.getsize(os.path.join(root, name)) // 2)
     result = _cli(["--resume", run, "--total-steps", "800", "--no-progress"], cache)
     assert result.returncode == 0, result.stderr
-    assert "checkpoint 2 is unreadable; moved it to" in result.stdout + result.stderr
+    assert "checkpoint 2 is unreadable (" in result.stdout + result.stderr
     assert os.listdir(os.path.join(run, "corrupt_checkpoints"))
     with open(os.path.join(run, "metrics.csv")) as f:
         steps = [int(line.split(",")[0]) for line in f.readlines()[1:]]

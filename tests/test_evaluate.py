@@ -68,7 +68,12 @@ def test_a_cli_run_is_evaluated_and_rendered_in_a_fresh_process(
             (["--variant", "td3", "--seed", "7"], "no seed 7 in the run; its seeds are [0, 1]"),
             ([], "several variants; pass --variant (variant= in Python), one of: td3, std3_c_fix"),
             (["--variant", "td3", "--render", "x.gif"], "writes a .png file"),
+            (["--variant", "td3", "--render", ""], "--render must be a non-empty path"),
+            (["--variant", "td3", "--render", "/no/such/dir/x.png"], "does not exist"),
+            (["--variant", "td3", "--render", str(tmp_path / "d.png")], "is a directory"),
+            (["--variant", "td3", "--episodes", "1000000"], "--episodes must be in [1, 10000]"),
         ]:
+            (tmp_path / "d.png").mkdir(exist_ok=True)
             failed = _run("std3_jax.evaluate", [run, *bad], cache, devices=1)
             assert failed.returncode == 2 and "Traceback" not in failed.stderr, failed.stderr
             assert message in failed.stderr.strip().splitlines()[-1], failed.stderr

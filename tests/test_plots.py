@@ -12,6 +12,7 @@ REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 CALLER = """
 import sys
 import matplotlib
+import numpy as np
 matplotlib.use("pdf")  # the caller's choice, as a notebook's inline backend
 from std3_jax import plots
 plots.preload()

@@ -24,6 +24,7 @@ def test_defaults_are_the_only_variant_and_the_first_seed():
         (None, 3, "several variants; pass --variant (variant= in Python), one of: td3, std3_c_fix"),
         ("std3_s_lin", 3, "no variant 'std3_s_lin' in the run; it has: td3, std3_c_fix"),
         ("td3", 0, "no seed 0 in the run; its seeds are [3, 4]"),
+        ("td3", "3", "seed must be an integer, got '3' (str); its seeds are [3, 4]"),
     ],
 )
 def test_a_choice_the_run_lacks_lists_what_it_has(variant, seed, message):
