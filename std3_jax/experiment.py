@@ -49,9 +49,11 @@ from std3_jax.metrics_file import MetricsCheck
 from std3_jax.rundir import (
     CHECKPOINT_DIR,
     CONFIG_FILE,
+    DEFAULT_RETENTION,
     METRIC_COLUMNS,
     METRICS_FILE,
     CheckpointStore,
+    Retention,
     RunDir,
     RunSpec,
     check_eval_stream,
@@ -91,9 +93,11 @@ def make_spec(
     first_seed: int = 0,
     sweep: sweep_lib.SweepLike = None,
     exact: bool = False,
+    retention: Retention = DEFAULT_RETENTION,
 ) -> RunSpec:
     """Check the variants, sweep and seed count against `config` and record the env's
-    facts (`exact`: the padded run-axis layout, `runtime.run_layout`)."""
+    facts (`exact`: the padded run-axis layout, `runtime.run_layout`; `retention`: which
+    checkpoints the run directory keeps)."""
     if isinstance(seeds, bool) or not isinstance(seeds, int) or not 1 <= seeds <= MAX_RUNS:
         raise ConfigError(f"seeds must be an integer in [1, {MAX_RUNS}], got {seeds!r}")
     if isinstance(first_seed, bool) or not isinstance(first_seed, int) or first_seed < 0:
@@ -135,7 +139,7 @@ def make_spec(
         "episode_length": info.episode_length,
     }
     seed_range = tuple(range(first_seed, first_seed + seeds))
-    return RunSpec(config, parsed, seed_range, env, grid, exact=exact)
+    return RunSpec(config, parsed, seed_range, env, grid, exact=exact, retention=retention)
 
 
 def memory_estimate_bytes(config: TrainConfig, setup: TrainSetup, num_runs: int) -> int:
@@ -242,6 +246,7 @@ def prepare(
     sweep: sweep_lib.SweepLike = None,
     exact: bool = False,
     first_seed: int = 0,
+    retention: Retention = DEFAULT_RETENTION,
 ) -> Prepared:
     """Every check of a new run, in order; raises a `Std3Error` and writes nothing.
 
@@ -253,7 +258,9 @@ def prepare(
     grid = sweep_lib.as_sweep(sweep)  # a bad sweep is refused before any device starts
     devices = runtime.start_devices()
     setup = make_setup(config)
-    spec = make_spec(config, variants, seeds, setup, first_seed, sweep=grid, exact=exact)
+    spec = make_spec(
+        config, variants, seeds, setup, first_seed, sweep=grid, exact=exact, retention=retention
+    )
     prepared = Prepared(run_dir, spec, setup, devices, resume=False, overwrite=overwrite)
     check_memory(config, setup, *prepared.memory_share())
     return prepared
@@ -316,6 +323,7 @@ def run(
     exact: bool = False,
     tensorboard: str | None = None,
     first_seed: int = 0,
+    retention: Retention = DEFAULT_RETENTION,
 ) -> dict[str, Any]:
     """Train all runs of `variants` × sweep points × `seeds` in one compiled program; write
     `out_dir`.
@@ -342,10 +350,11 @@ def run(
       exact: pad the run axis to ≥ 2 runs per device, so that each run equals itself in any
         larger set bit for bit; a run alone then costs as much as two per device (ignored
         with `resume`: the directory's layout is kept).
-
       tensorboard: also write TensorBoard scalars here (`loop.tensorboard_hook`).
       first_seed: the first seed: `seeds=2, first_seed=3` trains seeds 3 and 4, to add seeds
         to an experiment (ignored with `resume`: the directory's seeds are kept).
+      retention: which chunk checkpoints the directory keeps (`rundir.Retention`; ignored
+        with `resume`: the directory's is kept).
 
     Returns:
       The summary dict (also written to summary.json).
@@ -368,6 +377,7 @@ def run(
                 sweep=sweep,
                 exact=exact,
                 first_seed=first_seed,
+                retention=retention,
             )
     protocol_given = summary_best is not None or summary_last_fraction is not None
     default_best, default_last = summary.default_protocol(prepared.spec.config.env)
@@ -498,7 +508,7 @@ def _run(
 
     first_chunk, state = 0, None
     if prepared.resume:
-        store = run_dir.checkpoints()
+        store = run_dir.checkpoints(spec.retention.keep)
         like = jax.tree.map(
             lambda x: jax.ShapeDtypeStruct((num_runs, *x.shape[1:]), x.dtype),
             jax.eval_shape(vmapped_init, keys, hparams),
@@ -518,11 +528,13 @@ def _run(
             print(f"{run_dir.path} is already trained to {config.total_steps} steps")
             return run_dir.read_summary()
         if restored is None and check.rows:
-            log(
-                f"warning: {run_dir.file(CHECKPOINT_DIR)} holds no readable checkpoint at or "
-                f"before step {check.complete_through} (the last whole step of metrics.csv); "
-                "training again from the start, which recomputes its rows"
+            why = (
+                "its checkpoints were dropped when it finished (drop_checkpoints_when_done)"
+                if spec.retention.drop_when_done and finished
+                else f"{run_dir.file(CHECKPOINT_DIR)} holds no readable checkpoint at or "
+                f"before step {check.complete_through} (the last whole step of metrics.csv)"
             )
+            log(f"warning: {why}; training again from the start, which recomputes its rows")
         restored_step = config.warmup_steps + first_chunk * config.eval_every
         for note in check.notes():
             log(f"repaired {note}")
@@ -545,7 +557,7 @@ def _run(
                 run_dir.create(prepared.overwrite)
                 run_dir.write_spec(spec)
         runtime.barrier("std3_jax: created")
-        store = run_dir.checkpoints()
+        store = run_dir.checkpoints(spec.retention.keep)
 
     def append_log(message: str) -> None:
         if primary:
@@ -760,4 +772,6 @@ def finish(
         swept = sweep_lib.keys(spec.sweep)
         labelled = [{**r, "variant": sweep_lib.row_label(r, swept)} for r in rows]
         plots.write_plots(run_dir.path, labelled, spec.labels, traces, spec.config.env)
+    if spec.retention.drop_when_done:  # the store is closed: nothing is being written
+        run_dir.drop_checkpoints()
     return result

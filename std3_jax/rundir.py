@@ -92,6 +92,39 @@ METRIC_COLUMNS = (
 )
 
 
+MAX_KEPT_CHECKPOINTS = 1000
+
+
+@dataclasses.dataclass(frozen=True)
+class Retention:
+    """Which chunk checkpoints a run directory keeps. Each holds the whole training state,
+    replay buffers included (the default pendulum run: 33 MB each).
+
+    keep: the newest `keep` checkpoints stay while the run trains (2: one to fall back on
+      when the newest is damaged; 1 halves the directory).
+    drop_when_done: delete them all once policy/ and summary.json are written; the run then
+      opens as before but an extension (`--resume --total-steps`) trains from the start.
+    """
+
+    keep: int = 2
+    drop_when_done: bool = False
+
+    def __post_init__(self) -> None:
+        if isinstance(self.keep, bool) or not isinstance(self.keep, int):
+            raise ConfigError(f"keep_checkpoints must be an integer, got {self.keep!r}")
+        if not 1 <= self.keep <= MAX_KEPT_CHECKPOINTS:
+            raise ConfigError(
+                f"keep_checkpoints must be in [1, {MAX_KEPT_CHECKPOINTS}], got {self.keep}"
+            )
+        if not isinstance(self.drop_when_done, bool):
+            raise ConfigError(
+                f"drop_checkpoints_when_done must be true or false, got {self.drop_when_done!r}"
+            )
+
+
+DEFAULT_RETENTION = Retention()
+
+
 @dataclasses.dataclass(frozen=True)
 class RunSpec:
     """What a run directory trains: a base config, its variants × sweep points × seeds, the
@@ -113,6 +146,8 @@ class RunSpec:
     exact: bool = False
     # `EVAL_STREAM` for a new run; what an older config.json records (1 when it has no key).
     eval_stream: int = EVAL_STREAM
+    # Not in the fingerprint: it changes what stays on disk, not what is trained.
+    retention: Retention = DEFAULT_RETENTION
 
     @functools.cached_property  # derived once: runs, labels and the metric keys read it
     def groups(self) -> list[tuple[str, Variant, dict[str, float]]]:
@@ -185,6 +220,7 @@ class RunSpec:
             "env": self.env,
             "exact": self.exact,
             "eval_stream": self.eval_stream,
+            "retention": dataclasses.asdict(self.retention),
             "fingerprint": self.fingerprint(),
         }
 
@@ -227,6 +263,15 @@ def spec_from_json(meta: Any, source: str = CONFIG_FILE) -> RunSpec:
             f"{source}: 'eval_stream' must be one of {sorted(EVAL_STREAM_VERSIONS)}, "
             f"got {eval_stream!r}"
         )
+    retention = meta.get("retention", {})
+    if not isinstance(retention, dict) or set(retention) - {"keep", "drop_when_done"}:
+        raise RunDirError(
+            f"{source}: 'retention' must be an object of keep and drop_when_done, got {retention!r}"
+        )
+    try:
+        retention = Retention(**retention)
+    except ConfigError as err:
+        raise RunDirError(f"{source}: {err}") from None
     return RunSpec(
         config=config,
         variants=variants,
@@ -235,6 +280,7 @@ def spec_from_json(meta: Any, source: str = CONFIG_FILE) -> RunSpec:
         sweep=sweep,
         exact=exact,
         eval_stream=eval_stream,
+        retention=retention,
     )
 
 
@@ -495,8 +541,13 @@ class RunDir:
         with _checkpointer() as checkpointer:
             return checkpointer.restore(path)  # saved as numpy: restored as numpy
 
-    def checkpoints(self) -> CheckpointStore:
-        return CheckpointStore(self.file(CHECKPOINT_DIR), self.file(CORRUPT_DIR))
+    def checkpoints(self, keep: int = Retention.keep) -> CheckpointStore:
+        """The run's chunk checkpoints, of which the store keeps the newest `keep`."""
+        return CheckpointStore(self.file(CHECKPOINT_DIR), self.file(CORRUPT_DIR), keep)
+
+    def drop_checkpoints(self) -> None:
+        """Delete the chunk checkpoints (`Retention.drop_when_done`, once finished)."""
+        shutil.rmtree(self.file(CHECKPOINT_DIR), ignore_errors=True)
 
     def has_policy(self) -> bool:
         return os.path.isdir(self.file(POLICY_DIR))

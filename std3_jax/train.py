@@ -140,6 +140,19 @@ def build_parser() -> argparse.ArgumentParser:
         "larger set bit for bit (a run alone then costs 2 runs per device)",
     )
     parser.add_argument(
+        "--keep-checkpoints",
+        default=None,
+        metavar="N",
+        help="keep the newest N chunk checkpoints, each the whole training state with its "
+        "replay buffers (default 2: one to fall back on if the newest is damaged)",
+    )
+    parser.add_argument(
+        "--drop-checkpoints-when-done",
+        action="store_true",
+        help="delete the checkpoints once the policy and summary are written: the run stays "
+        "readable, but extending it (--resume --total-steps) trains it from the start",
+    )
+    parser.add_argument(
         "--distributed",
         action="store_true",
         help="this process is one of a jax.distributed job (run the same command in every "
@@ -235,6 +248,17 @@ def resolve(args: argparse.Namespace):
     return config, ",".join(v.name for v in variants), seeds, first_seed, out
 
 
+def _retention(args: argparse.Namespace):
+    from std3_jax.rundir import MAX_KEPT_CHECKPOINTS, Retention
+
+    keep = _int_flag("--keep-checkpoints", args.keep_checkpoints)
+    if keep is not None and keep > MAX_KEPT_CHECKPOINTS:
+        from std3_jax.errors import ConfigError
+
+        raise ConfigError(f"--keep-checkpoints must be at most {MAX_KEPT_CHECKPOINTS}, got {keep}")
+    return Retention(keep=keep or Retention.keep, drop_when_done=args.drop_checkpoints_when_done)
+
+
 def _check_resume_flags(args: argparse.Namespace) -> None:
     from std3_jax.errors import ConfigError
 
@@ -253,6 +277,8 @@ def _check_resume_flags(args: argparse.Namespace) -> None:
             ("--sweep", args.sweep or None),
             ("--overwrite", args.overwrite or None),
             ("--exact", args.exact or None),
+            ("--keep-checkpoints", args.keep_checkpoints),
+            ("--drop-checkpoints-when-done", args.drop_checkpoints_when_done or None),
         )
         if value is not None
     ]
@@ -320,6 +346,7 @@ def _main(args: argparse.Namespace) -> int:
                 overwrite=args.overwrite,
                 sweep=sweep,
                 exact=args.exact,
+                retention=_retention(args),
                 first_seed=first_seed,
             )
         spec = prepared.spec

@@ -112,6 +112,8 @@ BAD_INPUTS = [
         CONFIG,
         "the sweep over fix_weight changes no run: none of the variants td3, std3_c_lin reads",
     ),
+    (["--keep-checkpoints", "0"], CONFIG, "--keep-checkpoints must be a positive integer"),
+    (["--keep-checkpoints", "5000"], CONFIG, "--keep-checkpoints must be at most 1000"),
     (["--out="], CONFIG, "--out must be a non-empty path"),
     (["--resume="], CONFIG, "--resume must be a non-empty path"),
     (["--resume", "/no/such/run"], RUNDIR, "cannot resume /no/such/run: no such directory"),
@@ -177,6 +179,8 @@ def _spec_json(**changes) -> str:
         (_spec_json(config={"env": "pendulum", "gamma": "high"}), "gamma must be a number"),
         (_spec_json(schema_version=7), "schema_version 7 is not one this version"),
         (_spec_json(seeds=[0, 0]), "'seeds' must be distinct integers"),
+        (_spec_json(retention={"keep": 0}), "keep_checkpoints must be in [1, 1000], got 0"),
+        (_spec_json(retention=[2]), "'retention' must be an object of keep and drop_when_done"),
         ("[1, 2]", "config.json: expected a JSON object"),
     ],
 )
@@ -197,6 +201,7 @@ def test_a_foreign_or_broken_run_directory_is_named(
         (["--seeds", "5"], "--seeds cannot change it"),
         (["--first-seed", "3"], "--first-seed cannot change it"),
         (["--variant", "td3"], "--variant cannot change it"),
+        (["--keep-checkpoints", "1"], "--keep-checkpoints cannot change it"),
         (["--total-steps", "600"], "--total-steps 600 is less than the run's total_steps 700"),
     ],
 )

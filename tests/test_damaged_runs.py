@@ -313,3 +313,29 @@ def test_the_summary_of_a_finished_run_follows_new_protocol_flags(run, capsys):
     assert train.main(["--resume", run, "--summary-best", "5", "--summary-last", "0.2"]) == 0
     out = capsys.readouterr().out
     assert "note: a seed has only 2 evaluations in the last 20% of training, fewer than" in out
+
+
+# ----- checkpoint retention -----------------------------------------------------------------
+def test_a_run_that_drops_its_checkpoints_stays_readable_and_extends_from_the_start(
+    tmp_path, finished, capsys
+):
+    out = str(tmp_path / "small")
+    flags = ["--keep-checkpoints", "1", "--drop-checkpoints-when-done"]
+    assert (
+        train.main([*TINY, "--variant", "td3,std3_c_lin", "--seeds", "2", *flags, "--out", out])
+        == 0
+    )
+    assert not os.path.exists(os.path.join(out, "checkpoints"))
+    assert _lines(out) == _lines(finished)  # retention changes what stays, not what trains
+    assert RunDir(out).read_spec().retention.keep == 1
+    assert train.main(["--resume", out, "--no-progress"]) == 0
+    assert "is already trained to 700 steps" in capsys.readouterr().out
+    assert train.main(["--resume", out, "--total-steps", "800", "--no-progress"]) == 0
+    assert "checkpoints were dropped when it finished" in "".join(capsys.readouterr())
+    assert [line.split(",")[0] for line in _lines(out)[1::4]] == ["600", "700", "800"]
+
+
+def test_a_run_keeps_the_newest_checkpoints_it_was_told_to(run, capsys):
+    assert sorted(os.listdir(os.path.join(run, "checkpoints"))) == ["1", "2"]  # the default
+    assert train.main(["--resume", run, "--total-steps", "900", "--no-progress"]) == 0
+    assert sorted(os.listdir(os.path.join(run, "checkpoints"))) == ["3", "4"]
