@@ -1,30 +1,45 @@
-"""std3-jax: smoothed TD3 (STD3) in pure JAX, jitted end to end and vmapped over runs."""
+"""std3-jax: smoothed TD3 (STD3) in pure JAX, jitted end to end and vmapped over runs.
 
-import envs  # noqa: F401  (first: imports brax quietly)
-from std3_jax import roughness, runtime, schedules
-from std3_jax.config import TrainConfig
-from std3_jax.errors import ConfigError, RunDirError, Std3Error
-from std3_jax.policy import load_policy
-from std3_jax.rundir import RunDir
-from std3_jax.trainer import Trainer, TrainState, make_train, make_train_fn
-from std3_jax.variants import VARIANTS, HyperParams, make_hyperparams, stack
+The public names load on first use (PEP 562), so that `python -m std3_jax.train --help`
+and a signal during start-up reach the command line's own handling before JAX is imported.
+"""
 
-__all__ = [
-    "VARIANTS",
-    "ConfigError",
-    "HyperParams",
-    "RunDir",
-    "RunDirError",
-    "Std3Error",
-    "TrainConfig",
-    "TrainState",
-    "Trainer",
-    "load_policy",
-    "make_hyperparams",
-    "make_train",
-    "make_train_fn",
-    "roughness",
-    "runtime",
-    "schedules",
-    "stack",
-]
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+# public name → the module that defines it
+_EXPORTS = {
+    "VARIANTS": "std3_jax.variants",
+    "HyperParams": "std3_jax.variants",
+    "make_hyperparams": "std3_jax.variants",
+    "stack": "std3_jax.variants",
+    "ConfigError": "std3_jax.errors",
+    "RunDirError": "std3_jax.errors",
+    "Std3Error": "std3_jax.errors",
+    "TrainConfig": "std3_jax.config",
+    "RunDir": "std3_jax.rundir",
+    "load_policy": "std3_jax.policy",
+    "Trainer": "std3_jax.trainer",
+    "TrainState": "std3_jax.trainer",
+    "make_train": "std3_jax.trainer",
+    "make_train_fn": "std3_jax.trainer",
+}
+_MODULES = ("roughness", "runtime", "schedules")
+
+__all__ = sorted([*_EXPORTS, *_MODULES])
+
+
+def __getattr__(name: str) -> Any:
+    if name in _EXPORTS or name in _MODULES:
+        importlib.import_module("envs")  # first: imports brax quietly
+        module = importlib.import_module(_EXPORTS.get(name, f"std3_jax.{name}"))
+        value = getattr(module, name) if name in _EXPORTS else module
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module 'std3_jax' has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted([*globals(), *__all__])

@@ -141,6 +141,7 @@ def _main(args: argparse.Namespace) -> int:
     runtime.use_xla_cpu_flags()  # the XLA:CPU options training's evaluations compiled with
     runtime.enable_compilation_cache()
     spec = RunDir(args.run_dir).read_spec()
+    runtime.start_devices()  # a backend that cannot start is one line, before any compile
     variant, seed = choose_run(spec, args.variant, args.seed)
     config = spec.config
     if args.render is not None:

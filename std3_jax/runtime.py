@@ -18,7 +18,9 @@ import dataclasses
 import gc
 import os
 import re
+import socket
 import sys
+import time
 import warnings
 from collections.abc import Sequence
 from typing import Any, NoReturn
@@ -137,6 +139,13 @@ def start_devices() -> list[jax.Device]:
     except RuntimeError as err:
         first = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
         raise ResourceError(f"JAX could not start its devices: {first}") from None
+    except AssertionError:  # JAX_PLATFORMS naming a platform with no plugin installed (cuda)
+        platforms = os.environ.get("JAX_PLATFORMS", "")
+        raise ResourceError(
+            f"JAX could not start its devices: JAX_PLATFORMS={platforms} names a platform "
+            "this install has no backend for (for NVIDIA GPUs: pip install -e '.[cuda12]'; "
+            "unset JAX_PLATFORMS to use the CPU)"
+        ) from None
 
 
 @dataclasses.dataclass(frozen=True)
@@ -209,22 +218,54 @@ def available_memory_bytes(devices: Sequence[jax.Device] = ()) -> int | None:
 
 
 # ----- the processes of a jax.distributed job -----------------------------------------------
+DISTRIBUTED_TIMEOUT_S = 120
+
+
 def initialize_processes(
     coordinator: str | None = None,
     num_processes: int | None = None,
     process_id: int | None = None,
+    timeout_s: int = DISTRIBUTED_TIMEOUT_S,
 ) -> tuple[int, int]:
     """Join a `jax.distributed` job (before JAX starts its backends): (this process's index,
     the process count). Without arguments, the cluster's environment (SLURM, Open MPI, a TPU
-    pod, ...) says where process 0 is; a failure is a one-line ResourceError."""
+    pod, ...) says where process 0 is; a failure is a one-line ResourceError.
+
+    A process other than 0 first waits up to `timeout_s` for the coordinator to accept a
+    connection: JAX itself aborts the process (a fatal log, no exception) when it gives up.
+    """
+    if coordinator is not None and process_id not in (None, 0):
+        _wait_for_coordinator(coordinator, timeout_s)
     try:
         jax.distributed.initialize(
-            coordinator_address=coordinator, num_processes=num_processes, process_id=process_id
+            coordinator_address=coordinator,
+            num_processes=num_processes,
+            process_id=process_id,
+            initialization_timeout=timeout_s,
         )
     except (RuntimeError, ValueError) as err:
         first = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
         raise ResourceError(f"jax.distributed could not start: {first}") from None
     return jax.process_index(), jax.process_count()
+
+
+def _wait_for_coordinator(address: str, timeout_s: float) -> None:
+    host, _, port = address.rpartition(":")
+    if not host or not port.isdigit():
+        raise ResourceError(f"--coordinator must be HOST:PORT, got {address!r}")
+    deadline = time.monotonic() + timeout_s
+    while True:
+        try:
+            with socket.create_connection((host.strip("[]"), int(port)), timeout=2):
+                return
+        except OSError as err:
+            if time.monotonic() >= deadline:
+                raise ResourceError(
+                    f"jax.distributed could not start: no coordinator answered at {address} "
+                    f"within {timeout_s:g} s ({err.strerror or err}); start process 0 there "
+                    "first, or raise --distributed-timeout"
+                ) from None
+            time.sleep(0.5)
 
 
 def is_primary() -> bool:

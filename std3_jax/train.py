@@ -168,6 +168,11 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--num-processes", metavar="N", help="with --coordinator")
     parser.add_argument("--process-id", metavar="I", help="with --coordinator: 0 … N−1")
     parser.add_argument(
+        "--distributed-timeout",
+        metavar="SECONDS",
+        help="how long a process waits for the others to join (default 120)",
+    )
+    parser.add_argument(
         "--tensorboard",
         action="store_true",
         help="also write TensorBoard scalars to DIR/tensorboard, one run per variant and seed "
@@ -290,12 +295,33 @@ def _check_resume_flags(args: argparse.Namespace) -> None:
         )
 
 
+def _exit_before_training(signum: int, frame: object) -> None:  # noqa: ARG001
+    import signal
+
+    name = signal.Signals(signum).name
+    print(f"\ninterrupted by {name} before training started; nothing was written", file=sys.stderr)
+    sys.stderr.flush()
+    os._exit(130)
+
+
+def _signals_raise_keyboard_interrupt() -> None:
+    """From here on (in the `__main__` process), signals are Python's KeyboardInterrupt:
+    `experiment.run`'s handler takes over while it trains, and restores this one."""
+    import signal
+    import threading
+
+    if threading.current_thread() is threading.main_thread():
+        for each in (signal.SIGINT, signal.SIGTERM):
+            if signal.getsignal(each) is _exit_before_training:
+                signal.signal(each, signal.default_int_handler)
+
+
 def main(argv: list[str] | None = None) -> int:
     try:
-        args = build_parser().parse_args(argv)
-    except SystemExit as exit_:  # --help, or a one-line argparse error
-        return int(exit_.code or 0)
-    try:
+        try:
+            args = build_parser().parse_args(argv)  # imports the env registry (brax, jax)
+        except SystemExit as exit_:  # --help, or a one-line argparse error
+            return int(exit_.code or 0)
         return _main(args)
     except KeyboardInterrupt:  # before the training loop's own handler is installed
         print("\ninterrupted before training started; nothing was written", file=sys.stderr)
@@ -362,6 +388,7 @@ def _main(args: argparse.Namespace) -> int:
             flush=True,
         )
         t0 = time.time()
+        _signals_raise_keyboard_interrupt()
         result = experiment.run(
             prepared=prepared,
             progress=not args.no_progress,
@@ -401,6 +428,8 @@ def _join_processes(args: argparse.Namespace) -> int:
         ("--process-id", args.process_id),
     )
     given = [flag for flag, value in flags if value is not None]
+    if args.distributed_timeout is not None and not args.distributed:
+        raise ConfigError("--distributed-timeout needs --distributed")
     if not args.distributed:
         if given:
             raise ConfigError(f"{given[0]} needs --distributed")
@@ -416,11 +445,22 @@ def _join_processes(args: argparse.Namespace) -> int:
             raise ConfigError(f"--process-id expects an integer, got {args.process_id!r}") from None
         if not 0 <= index < count:
             raise ConfigError(f"--process-id must be in [0, {count}), got {index}")
-    index, _ = runtime.initialize_processes(args.coordinator, count, index)
+    timeout = _int_flag("--distributed-timeout", args.distributed_timeout)
+    index, _ = runtime.initialize_processes(
+        args.coordinator, count, index, timeout or runtime.DISTRIBUTED_TIMEOUT_S
+    )
     return index
 
 
 if __name__ == "__main__":
+    import signal
+
+    # Until training starts nothing is written, so SIGINT and SIGTERM end the process at
+    # once (raising inside an import can crash a C extension or be swallowed by it); the
+    # training loop's own handler takes over in `experiment.run` (`interrupts.StopFlag`).
+    for each in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(each, _exit_before_training)
+    code = main()
     from std3_jax import runtime
 
-    runtime.exit_process(main())
+    runtime.exit_process(code)

@@ -114,6 +114,13 @@ BAD_INPUTS = [
     ),
     (["--keep-checkpoints", "0"], CONFIG, "--keep-checkpoints must be a positive integer"),
     (["--keep-checkpoints", "5000"], CONFIG, "--keep-checkpoints must be at most 1000"),
+    (["--distributed-timeout", "5"], CONFIG, "--distributed-timeout needs --distributed"),
+    (
+        ["--distributed", "--coordinator", "127.0.0.1:1", "--num-processes", "2"]
+        + ["--process-id", "1", "--distributed-timeout", "1"],
+        RESOURCE,
+        "no coordinator answered at 127.0.0.1:1 within 1 s",
+    ),
     (["--out="], CONFIG, "--out must be a non-empty path"),
     (["--resume="], CONFIG, "--resume must be a non-empty path"),
     (["--resume", "/no/such/run"], RUNDIR, "cannot resume /no/such/run: no such directory"),

@@ -378,3 +378,20 @@ def test_a_second_interrupt_exits_at_once_and_the_run_still_resumes(tmp_path, ca
     assert result.returncode == 0, result.stderr
     with open(os.path.join(run, "metrics.csv")) as f:
         assert len(f.readlines()) == 1 + 2 * 2  # header + 2 chunks × 2 runs
+
+
+@pytest.mark.parametrize("name", ["SIGINT", "SIGTERM"])
+def test_a_signal_during_start_up_exits_at_once_in_one_line(name, tmp_path, cache):
+    """Within the first second the process is importing JAX and brax: a KeyboardInterrupt
+    raised there could crash a C extension or be swallowed by one and train on."""
+    for delay in (0.05, 0.5):
+        run = tmp_path / f"run{delay}"
+        process = _start([*TINY, "--out", str(run)], cache)
+        time.sleep(delay)
+        process.send_signal(getattr(signal, name))
+        _, err = process.communicate(timeout=60)
+        assert process.returncode == 130, (delay, err)
+        assert err.strip().splitlines() == [
+            f"interrupted by {name} before training started; nothing was written"
+        ], err
+        assert not run.exists()
