@@ -27,7 +27,7 @@ class RunDirError(Std3Error, ValueError):
 
 
 class ResourceError(Std3Error):
-    """The run does not fit this machine (memory), or its devices failed to start."""
+    """The run does not fit this machine (memory, disk), or its devices failed to start."""
 
     exit_code = 4
 

@@ -19,9 +19,9 @@ DEFAULT_PRESET = "quick"
 
 EPILOG = """\
 exit status: 0 done; 2 invalid command line or config; 3 run directory problem (not empty,
-not writable, not a run, checkpoint of another config); 4 out of memory or devices failed to
-start; 5 a loss became NaN/inf; 130 interrupted (Ctrl-C or SIGTERM; the message says what was
-saved). A traceback is a bug.
+not writable, not a run, checkpoint of another config, another process training it); 4 out
+of memory, disk full, or devices failed to start; 5 a loss became NaN/inf; 130 interrupted
+(Ctrl-C or SIGTERM; the message says what was saved). A traceback is a bug.
 
 --resume DIR continues DIR with the config it was started with; add --total-steps N (larger
 than the run's) to extend a finished or interrupted run.
