@@ -20,7 +20,9 @@ EPISODE_KEY = 12_345  # the episodes' PRNG seed: not one the training evaluation
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    from std3_jax.train import OneLineParser
+
+    parser = OneLineParser(
         prog="python -m std3_jax.evaluate",
         description="Drive deterministic episodes of a trained policy and report its return "
         "and roughness.",
@@ -113,7 +115,10 @@ def render(path: str, env_name: str, env: Any, states: Any, actions: Any) -> Non
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    try:
+        args = build_parser().parse_args(argv)
+    except SystemExit as exit_:  # --help, or a one-line argparse error
+        return int(exit_.code or 0)
     from std3_jax.errors import ConfigError, Std3Error
 
     try:

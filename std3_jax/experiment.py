@@ -518,7 +518,7 @@ def _run(
         if restored is not None:
             first_chunk, host_state = restored
             state = jax.device_put(pad_runs(host_state, prepared.num_padded), sharding)
-        finished = run_dir.has_policy() and run_dir.summary_readable() and not check.notes()
+        finished = run_dir.summary_readable() and not check.notes() and run_dir.policy_readable()
         if (
             finished
             and check.complete_through == config.total_steps
@@ -581,6 +581,7 @@ def _run(
     t0 = time.time()
     close_bar = close_board = None
     stop.finish_writes = store.wait  # checkpoints are written in the background
+    stop.saved_message = lambda: _saved_message(run_dir, store, spec)
     try:
         # Nothing in flight is worth finishing until training starts: exit at once.
         stop.exit_message = _saved_message(run_dir, store, spec)
@@ -637,7 +638,7 @@ def _run(
         if close_board is not None:
             close_board()
         store.close()  # waits for the checkpoint being written
-        stop.finish_writes = None
+        stop.finish_writes = stop.saved_message = None
     elapsed = time.time() - t0
     timing = {
         "compile_s": round(compile_s, 2),

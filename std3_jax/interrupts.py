@@ -41,6 +41,9 @@ class StopFlag:
         self.exit_message: str | None = None
         # Called before exiting: completes a checkpoint still being written (the store's wait).
         self.finish_writes: Callable[[], None] | None = None
+        # What is on disk to continue from (read once the writes are finished), for the
+        # message of a second signal.
+        self.saved_message: Callable[[], str] | None = None
         self._critical = 0
         self._exit_after_critical = False
 
@@ -53,7 +56,7 @@ class StopFlag:
             if self._critical:
                 self._exit_after_critical = True
                 return
-            self._exit(f"second {name}: exiting now")
+            self._exit(f"second {name}: exiting now", with_saved=True)
         self.requested = True
         self.signal_name = name
         print(
@@ -62,12 +65,23 @@ class StopFlag:
             flush=True,
         )
 
-    def _exit(self, message: str) -> None:
+    def _saved(self) -> str:
+        """ "; " and what is on disk to continue from, when the loop said (`saved_message`)."""
+        if self.saved_message is None:
+            return ""
+        try:
+            return f"; {self.saved_message()}"
+        except Exception:  # noqa: BLE001 - the exit must not fail on its message
+            return ""
+
+    def _exit(self, message: str, with_saved: bool = False) -> None:
         if self.finish_writes is not None:
             try:
                 self.finish_writes()
             except Exception as err:  # noqa: BLE001 - a failed write must not stop the exit
                 print(f"\nthe checkpoint being written failed: {err}", file=sys.stderr)
+        if with_saved:  # read once the writes above are complete
+            message += self._saved()
         print(f"\n{message}", file=sys.stderr, flush=True)
         sys.stdout.flush()
         os._exit(EXIT_INTERRUPTED)  # no interpreter teardown under a running XLA thread
@@ -81,7 +95,7 @@ class StopFlag:
         finally:
             self._critical -= 1
             if not self._critical and self._exit_after_critical:
-                self._exit("second interrupt: exiting now")
+                self._exit("second interrupt: exiting now", with_saved=True)
 
     @contextmanager
     def installed(self) -> Iterator[StopFlag]:

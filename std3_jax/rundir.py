@@ -246,12 +246,29 @@ def spec_from_json(meta: Any, source: str = CONFIG_FILE) -> RunSpec:
         if version == 0:
             values = _migrate_v0(values, variants)
         config = from_dict(values)
-        seeds = tuple(int(s) for s in meta["seeds"])
-        sweep = as_sweep([(k, tuple(vs)) for k, vs in meta.get("sweep", [])])
     except (ConfigError, TypeError, ValueError) as err:
         raise RunDirError(f"{source}: {err}") from None
-    if not seeds or len(set(seeds)) != len(seeds):
-        raise RunDirError(f"{source}: 'seeds' must be distinct integers, got {meta['seeds']}")
+    seeds = meta["seeds"]
+    if (
+        not isinstance(seeds, list)
+        or not seeds
+        or not all(isinstance(s, int) and not isinstance(s, bool) and 0 <= s < 2**32 for s in seeds)
+        or len(set(seeds)) != len(seeds)
+    ):
+        raise RunDirError(
+            f"{source}: 'seeds' must be distinct integers in [0, 2**32), got {seeds!r}"
+        )
+    seeds = tuple(seeds)
+    raw_sweep = meta.get("sweep", [])
+    try:
+        if not isinstance(raw_sweep, list) or not all(
+            isinstance(item, list) and len(item) == 2 and isinstance(item[1], list)
+            for item in raw_sweep
+        ):
+            raise ValueError(f"expected a list of [key, [values]] pairs, got {raw_sweep!r}")
+        sweep = as_sweep([(k, tuple(vs)) for k, vs in raw_sweep])
+    except (ConfigError, TypeError, ValueError) as err:
+        raise RunDirError(f"{source}: 'sweep': {err}") from None
     if not isinstance(meta["env"], dict):
         raise RunDirError(f"{source}: 'env' must be an object")
     exact = meta.get("exact", True)  # runs written before the key existed were padded
@@ -538,8 +555,16 @@ class RunDir:
         path = self.file(POLICY_DIR)
         if not os.path.isdir(path):
             raise RunDirError(f"{self.path} has no trained policy yet ({POLICY_DIR}/ is missing)")
-        with _checkpointer() as checkpointer:
-            return checkpointer.restore(path)  # saved as numpy: restored as numpy
+        try:
+            with _checkpointer() as checkpointer:
+                return checkpointer.restore(path)  # saved as numpy: restored as numpy
+        except Exception as err:  # noqa: BLE001 - any damage: one line naming the folder
+            reason = str(err).splitlines()[0] if str(err) else type(err).__name__
+            reason = reason if len(reason) <= 100 else reason[:97] + "..."
+            raise RunDirError(
+                f"{path} is unreadable ({reason}); --resume {self.path} writes it again from "
+                "the last checkpoint, if the run kept one"
+            ) from None
 
     def checkpoints(self, keep: int = Retention.keep) -> CheckpointStore:
         """The run's chunk checkpoints, of which the store keeps the newest `keep`."""
@@ -551,6 +576,14 @@ class RunDir:
 
     def has_policy(self) -> bool:
         return os.path.isdir(self.file(POLICY_DIR))
+
+    def policy_readable(self) -> bool:
+        """Whether policy/ is there and reads (else a finish writes it again)."""
+        try:
+            self.load_policy_tree()
+        except RunDirError:
+            return False
+        return True
 
 
 def _this_process_only() -> ocp.options.MultiprocessingOptions:

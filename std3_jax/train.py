@@ -28,8 +28,8 @@ than the run's) to extend a finished or interrupted run.
 """
 
 
-class _Parser(argparse.ArgumentParser):
-    """argparse with one-line errors (exit 2), like every other error of the CLI."""
+class OneLineParser(argparse.ArgumentParser):
+    """argparse with one-line errors (exit 2), like every other error of the CLIs."""
 
     def error(self, message: str) -> None:  # type: ignore[override]
         self.exit(2, f"error: {message} (see --help)\n")
@@ -55,7 +55,7 @@ def _choices_epilog() -> str:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(
+    parser = OneLineParser(
         prog="python -m std3_jax.train",
         description="Train TD3 / smoothed TD3 variants × seeds in one compiled program.",
         epilog=_choices_epilog() + EPILOG,
@@ -383,7 +383,8 @@ def _main(args: argparse.Namespace) -> int:
         if spec.sweep:  # a variant is trained once per setting it reads, so count the runs
             swept = f" over {len(points(spec.sweep))} sweep points ({len(spec.runs)} runs)"
         print(
-            f"{verb} {','.join(spec.variant_names)} × {len(spec.seeds)} seeds{swept} on {on} "
+            f"{verb} {','.join(spec.variant_names)} × {len(spec.seeds)} "
+            f"{'seed' if len(spec.seeds) == 1 else 'seeds'}{swept} on {on} "
             f"for {config.total_steps} steps → {prepared.run_dir.path}",
             flush=True,
         )

@@ -130,7 +130,7 @@ def test_a_swept_cli_run_opens_by_label_in_a_plain_python_process(cache, tmp_pat
     result = _cli([*args, "--sweep", "lin_max_weight=0.1,0.8"], cache)
     assert result.returncode == 0, result.stderr
     assert "std3_s_lin[lin_max_weight=0.8]" in result.stdout  # the printed table
-    assert "× 1 seeds over 2 sweep points (3 runs)" in result.stdout  # td3 trained once
+    assert "× 1 seed over 2 sweep points (3 runs)" in result.stdout  # td3 trained once
     code = f"""
 import json, jax, numpy as np, std3_jax
 from std3_jax.rundir import RunDir
@@ -371,7 +371,7 @@ def test_a_second_interrupt_exits_at_once_and_the_run_still_resumes(tmp_path, ca
     _wait_for(process, "stopping after the current chunk")
     process.send_signal(signal.SIGINT)
     _, err = process.communicate(timeout=60)
-    assert process.returncode == 130 and "exiting now" in err, err
+    assert process.returncode == 130 and "exiting now; no chunk had finished" in err, err
     # It did not wait for the chunk in flight (the first interrupt alone would have).
     assert not [s for s in os.listdir(os.path.join(run, "checkpoints")) if s.isdigit()]
     result = _cli(["--resume", run, "--no-progress"], cache)

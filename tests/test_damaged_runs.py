@@ -8,6 +8,7 @@ import shutil
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 
 from benchmarks._common import subprocess_env
@@ -339,3 +340,20 @@ def test_a_run_keeps_the_newest_checkpoints_it_was_told_to(run, capsys):
     assert sorted(os.listdir(os.path.join(run, "checkpoints"))) == ["1", "2"]  # the default
     assert train.main(["--resume", run, "--total-steps", "900", "--no-progress"]) == 0
     assert sorted(os.listdir(os.path.join(run, "checkpoints"))) == ["3", "4"]
+
+
+def test_a_corrupt_policy_is_one_line_and_resume_writes_it_again(run, finished, capsys):
+    from std3_jax import load_policy
+
+    for root, _, files in os.walk(os.path.join(run, "policy")):
+        for name in files:
+            with open(os.path.join(root, name), "wb") as f:
+                f.write(b"\x00garbage")
+    with pytest.raises(RunDirError, match="policy is unreadable"):
+        load_policy(run, "td3")
+    from std3_jax import evaluate
+
+    assert evaluate.main([run, "--variant", "td3"]) == RUNDIR
+    assert "policy is unreadable" in _error(capsys)
+    assert train.main(["--resume", run, "--no-progress"]) == 0
+    assert load_policy(run, "td3")(np.zeros(3)) == load_policy(finished, "td3")(np.zeros(3))

@@ -77,6 +77,16 @@ def test_a_second_signal_completes_the_checkpoint_being_written_before_it_exits(
     assert exits == ["finish", f"exit {EXIT_INTERRUPTED}"]
 
 
+def test_a_second_signal_says_what_is_saved_once_the_write_is_done(exits, capsys):
+    flag = StopFlag()
+    flag.finish_writes = lambda: exits.append("finish")
+    flag.saved_message = lambda: f"saved after {exits}"
+    flag.request(signal.SIGINT, None)
+    with pytest.raises(_Exited):
+        flag.request(signal.SIGINT, None)
+    assert "second SIGINT: exiting now; saved after ['finish']" in capsys.readouterr().err
+
+
 def test_a_second_signal_inside_a_write_exits_after_it_and_after_the_background_write(exits):
     flag = StopFlag()
     flag.finish_writes = lambda: exits.append("finish")
