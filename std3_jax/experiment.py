@@ -416,19 +416,8 @@ def run(
 def resummarize(run_dir: RunDir, best: int, last_fraction: float) -> dict[str, Any]:
     """summary.json of a finished run recomputed with another protocol (B, T_B/T_M) from its
     metrics.csv; its timing and machine are kept."""
-    spec = run_dir.read_spec()
     result = run_dir.read_summary()
-    result.update(
-        summary.summarize(
-            run_dir.read_metrics(),
-            spec.variant_names,
-            list(spec.seeds),
-            spec.config.total_steps,
-            best=best,
-            last_fraction=last_fraction,
-            sweep=spec.sweep,
-        )
-    )
+    result.update(_summarize(run_dir.read_spec(), run_dir.read_metrics(), best, last_fraction))
     run_dir.write_summary(result)
     print(f"{run_dir.file('summary.json')}: summarised again (best {best}, last {last_fraction})")
     return result
@@ -663,6 +652,21 @@ def _run(
         )  # fmt: skip
 
 
+def _summarize(
+    spec: RunSpec, rows: Sequence[dict[str, Any]], best: int, last_fraction: float
+) -> dict[str, Any]:
+    """The paper's summary of a run directory's metrics rows (`summary.summarize`)."""
+    return summary.summarize(
+        rows,
+        spec.variant_names,
+        list(spec.seeds),
+        spec.config.total_steps,
+        best=best,
+        last_fraction=last_fraction,
+        sweep=spec.sweep,
+    )
+
+
 def _restore_for_resume(
     run_dir: RunDir, store: CheckpointStore, spec: RunSpec, like: Any, check: MetricsCheck
 ) -> tuple[tuple[int, Any] | None, list[int]]:
@@ -748,15 +752,7 @@ def finish(
         return {"written_by_process": 0}
     run_dir.save_policy(host_policy)
     rows = run_dir.read_metrics()
-    result = summary.summarize(
-        rows,
-        spec.variant_names,
-        list(spec.seeds),
-        spec.config.total_steps,
-        best=summary_best,
-        last_fraction=summary_last_fraction,
-        sweep=spec.sweep,
-    )
+    result = _summarize(spec, rows, summary_best, summary_last_fraction)
     result["wall_time_s"] = elapsed
     if timing is not None:
         result["timing"] = timing

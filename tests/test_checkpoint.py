@@ -147,14 +147,19 @@ def test_a_run_on_every_brax_backend_checkpoints_and_resumes(tmp_path, backend):
     config = _tiny_brax_config(backend)
     straight = str(tmp_path / "straight")
     experiment.run(config, "td3", 1, straight, progress=False, make_plots=False)
-    out = str(tmp_path / "run")
+    rows = _stopped_after_one_chunk_and_resumed(config, str(tmp_path / "run"))
+    assert rows == experiment.read_metrics(os.path.join(straight, "metrics.csv"))
+
+
+def _stopped_after_one_chunk_and_resumed(config: TrainConfig, out: str) -> list[dict]:
+    """The metrics rows of a run stopped after its first chunk, then resumed to the end."""
     experiment.run(config, "td3", 1, out, progress=False, make_plots=False, max_chunks=1)
     first = experiment.read_metrics(os.path.join(out, "metrics.csv"))
     experiment.run(resume=True, out_dir=out, progress=False, make_plots=False)
     rows = experiment.read_metrics(os.path.join(out, "metrics.csv"))
     assert [r["step"] for r in rows] == [130, 160]
     assert rows[0] == first[0]
-    assert rows == experiment.read_metrics(os.path.join(straight, "metrics.csv"))
+    return rows
 
 
 def test_mjx_env_run_checkpoints_and_resumes(tmp_path):
@@ -162,10 +167,4 @@ def test_mjx_env_run_checkpoints_and_resumes(tmp_path):
     must checkpoint each chunk and resume from there (bit-exact resume is tested on
     pendulum in test_trainer.py)."""
     config = _tiny_brax_config("mjx").replace(env="inverted_pendulum_swingup")
-    out = str(tmp_path / "run")
-    experiment.run(config, "td3", 1, out, progress=False, make_plots=False, max_chunks=1)
-    first = experiment.read_metrics(os.path.join(out, "metrics.csv"))
-    experiment.run(resume=True, out_dir=out, progress=False, make_plots=False)
-    rows = experiment.read_metrics(os.path.join(out, "metrics.csv"))
-    assert [r["step"] for r in rows] == [130, 160]
-    assert rows[0] == first[0]
+    _stopped_after_one_chunk_and_resumed(config, str(tmp_path / "run"))
