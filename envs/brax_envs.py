@@ -33,21 +33,20 @@ BACKENDS = PHYSICS_BACKENDS
 # 0.16 / 0.18. Faithful dynamics matter more than speed there: at one env per run the env
 # is at most about a fifth of the training time (`benchmarks/learning_envs.py`).
 #
-# The others take the one with the most env-steps/s at 64 vmapped envs (it also wins at 1
-# and 8 envs) in `python -m benchmarks.env_throughput` (jit of a 200-step lax.scan, compile
-# excluded, best of >= 3 runs), measured 2026-12-14 on the 2-core x86_64 CPU dev container
-# shared with other jobs (JAX 0.10.2, Brax 0.14.2, MuJoCo 4.0.1); the table is in the
-# README's benchmark section. Two exceptions: Brax's swimmer only runs on generalized, and
-# the swing-up excludes spring (its soft rail limit lets the cart run 1 m past the rail end
-# and the pole spin at 100 rad/s under random actions), so it takes the fastest of the
-# others, mjx. Spring and positional are also the least faithful to MuJoCo; pass `backend=`
-# to choose another.
-# inverted_pendulum and inverted_double_pendulum are chosen by learning, not speed
-# (`benchmarks/learning_envs.py`, TD3, 3 seeds, 30 000 steps, quick preset): the best eval
-# returns per seed were 1000, 1000, 1000 on generalized against 76, 69, 70 on spring for the
-# pendulum, and 2950, 2024, 2176 against 1188, 1088, 884 for the double pendulum. At one env
-# per run the trainer is not env-bound: the spring runs took 196 s and 240 s of wall time,
-# the generalized ones 269 s and 252 s, though spring steps 2-5x faster alone.
+# The others take the one with the most env-steps/s at 64 vmapped envs (it also wins at 1 and 8
+# envs) in `python -m benchmarks.env_throughput` (jit of a 200-step lax.scan, compile excluded, best
+# of >= 3 runs), measured 2026-12-14 on the 2-core x86_64 CPU dev container shared with other jobs
+# (JAX 0.10.2, Brax 0.14.2, MuJoCo 4.0.1); the table is in docs/environments.md (Env throughput per
+# backend). Two exceptions: Brax's swimmer only runs on generalized, and the swing-up excludes
+# spring (its soft rail limit lets the cart run 1 m past the rail end and the pole spin at 100 rad/s
+# under random actions), so it takes the fastest of the others, mjx. Spring and positional are also
+# the least faithful to MuJoCo; pass `backend=` to choose another. inverted_pendulum and
+# inverted_double_pendulum are chosen by learning, not speed (`benchmarks/learning_envs.py`, TD3, 3
+# seeds, 30 000 steps, quick preset): the best eval returns per seed were 1000, 1000, 1000 on
+# generalized against 76, 69, 70 on spring for the pendulum, and 2950, 2024, 2176 against 1188,
+# 1088, 884 for the double pendulum. At one env per run the trainer is not env-bound: the spring
+# runs took 196 s and 240 s of wall time, the generalized ones 269 s and 252 s, though spring steps
+# 2-5x faster alone.
 DEFAULT_BACKENDS: dict[str, str] = {
     "ant": "mjx",
     "halfcheetah": "spring",

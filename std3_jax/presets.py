@@ -65,16 +65,16 @@ _COMMON_PAPER = dict(
     adapt_max_weight=1.0,
 )
 
-# Normalisation defaults chosen by measurement (README, "Normalisation on pendulum").
+# Normalisation defaults chosen by measurement (docs/design.md, "Normalisation on pendulum").
 _NORMALIZATION = {
     "pendulum": dict(normalize_obs=True, normalize_reward=True),
 }
 
-# CPU-sized budgets that still show the method's effect. The swing-up's is measured (README,
-# "Learning on the swing-up"): at 30 000 steps one TD3 seed in three is still hanging; at
-# 100 000 every seed of td3 and std3_c_lin holds the pole up (~960 of 1000). The double
-# pendulum's too (results/RESULTS.md): at 30 000 steps TD3's best evaluations are 2 000-3 000
-# of about 9 360; at 100 000 every seed holds both poles up from 45 000 steps on.
+# CPU-sized budgets that still show the method's effect. The swing-up's is measured
+# (docs/environments.md, "Learning on the swing-up"): at 30 000 steps one TD3 seed in three is still
+# hanging; at 100 000 every seed of td3 and std3_c_lin holds the pole up (~960 of 1000). The double
+# pendulum's too (results/RESULTS.md): at 30 000 steps TD3's best evaluations are 2 000-3 000 of
+# about 9 360; at 100 000 every seed holds both poles up from 45 000 steps on.
 #
 # Adaptive thresholds calibrated on our envs as sec. 5.2 does on PyBullet's: ρ_M ≈ ½ of TD3's
 # roughness ρ̃ at the CPU budget and ρ_m ≈ 0.9 ρ_M (`calibrated_thresholds`). The measurement

@@ -43,14 +43,24 @@ def test_readme_python_api_snippet_runs(tmp_path):
     assert result.returncode == 0, result.stderr
 
 
+def _documents() -> list[str]:
+    """README.md and every page of docs/ (and the other top-level pages a user reads)."""
+    pages = ["README.md", "CONTRIBUTING.md", "CHANGELOG.md"]
+    pages += sorted(os.path.join("docs", n) for n in os.listdir(os.path.join(REPO, "docs")))
+    return [p for p in pages if p.endswith(".md")]
+
+
 def _python_blocks() -> list[str]:
-    with open(os.path.join(REPO, "README.md")) as f:
-        return re.findall(r"```python\n(.*?)```", f.read(), re.S)
+    blocks = []
+    for page in _documents():
+        with open(os.path.join(REPO, page)) as f:
+            blocks += re.findall(r"```python\n(.*?)```", f.read(), re.S)
+    return blocks
 
 
 def test_every_other_readme_python_block_runs_as_written(tmp_path):
-    """Each block in a fresh process in an empty directory (the files it writes land
-    there); the highway batch of 1024 envs is cut to 8 to keep the test fast."""
+    """Each block of README.md and docs/ in a fresh process in an empty directory (the files
+    it writes land there); the highway batch of 1024 envs is cut to 8 to keep it fast."""
     api = _python_api_snippet()
     blocks = [b for b in _python_blocks() if b != api]
     assert len(blocks) >= 3, "the gymnasium and highway blocks"
@@ -75,3 +85,28 @@ def test_every_other_readme_python_block_runs_as_written(tmp_path):
     assert any("gymnasium Pendulum-v1 return" in out for out in outputs)
     for name in ("frame.png", "episode.gif", "fig2.png"):
         assert (tmp_path / name).stat().st_size > 0, name
+
+
+def test_every_relative_link_and_named_file_exists():
+    """Each [text](target) that is not a URL or an anchor, and each path of the repository
+    in backticks, names a file or folder that exists (relative to its page for links, to
+    the repository for backticked paths; patterns such as results/SCALE/ENV/ are skipped)."""
+    missing = []
+    for page in _documents():
+        with open(os.path.join(REPO, page)) as f:
+            text = f.read()
+        folder = os.path.dirname(os.path.join(REPO, page))
+        for target in re.findall(r"\]\(([^)\s]+)\)", text):
+            if target.startswith(("http://", "https://", "#", "mailto:")):
+                continue
+            path = os.path.normpath(os.path.join(folder, target.split("#")[0]))
+            if not os.path.exists(path):
+                missing.append(f"{page}: link {target}")
+        for name in re.findall(
+            r"`((?:envs|std3_jax|benchmarks|tests|results|docs|notebooks)/[^`\s*{}]+)`", text
+        ):
+            if re.search(r"[A-Z]{3,}|[\[…]|\.venv", name):  # a pattern (results/SCALE/ENV/)
+                continue
+            if not os.path.exists(os.path.join(REPO, name.rstrip("/"))):
+                missing.append(f"{page}: path {name}")
+    assert not missing, "\n".join(missing)
