@@ -21,7 +21,7 @@ from typing import Any
 from std3_jax import experiment
 from std3_jax.config import TrainConfig
 from std3_jax.errors import ConfigError, Std3Error
-from std3_jax.machine import machine_info
+from std3_jax.provenance import machine_info
 from std3_jax.rundir import RunDir, write_atomic
 
 RAW_FILES = ("metrics.csv", "config.json", "summary.json")

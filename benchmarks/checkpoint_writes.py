@@ -45,8 +45,8 @@ from typing import Any
 
 from std3_jax import experiment
 from std3_jax.config import TrainConfig
-from std3_jax.loop import RoundReport
-from std3_jax.machine import machine_info
+from std3_jax.host_loop import RoundReport
+from std3_jax.provenance import machine_info
 from std3_jax.rundir import CheckpointStore
 
 if __package__:

@@ -218,7 +218,7 @@ def main() -> None:
                 xla_flags = None  # each tree's throughput.py sets its own
         finally:
             subprocess.run(["git", "worktree", "remove", "--force", base_tree], cwd=REPO)
-    from std3_jax.machine import machine_info
+    from std3_jax.provenance import machine_info
 
     report = {
         "base": args.base,

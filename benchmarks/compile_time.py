@@ -56,7 +56,7 @@ import numpy as np
 
 from std3_jax import trainer
 from std3_jax.config import TrainConfig
-from std3_jax.machine import machine_info
+from std3_jax.provenance import machine_info
 from std3_jax.variants import VARIANTS
 
 if __package__:

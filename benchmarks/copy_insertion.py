@@ -35,7 +35,7 @@ import sys
 import time
 from typing import Any
 
-from std3_jax.machine import machine_info
+from std3_jax.provenance import machine_info
 from std3_jax.variants import VARIANTS
 
 if __package__:

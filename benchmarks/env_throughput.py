@@ -28,7 +28,7 @@ import numpy as np
 
 import envs
 from envs.brax_envs import BACKENDS, DEFAULT_BACKENDS, RESCALED_IN_STEP
-from std3_jax.machine import machine_info
+from std3_jax.provenance import machine_info
 
 if __package__:
     from benchmarks import _common

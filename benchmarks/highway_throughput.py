@@ -206,7 +206,7 @@ def main() -> None:
     _common.setup_process(host_devices=max(1, args.host_devices), compilation_cache=False)
     import jax
 
-    from std3_jax.machine import machine_info
+    from std3_jax.provenance import machine_info
 
     # highway-env first: its numbers do not depend on our jit state.
     hw = _highway_env_results(args, counts)

@@ -27,7 +27,7 @@ import time
 
 from std3_jax import experiment
 from std3_jax.errors import ConfigError
-from std3_jax.machine import machine_info
+from std3_jax.provenance import machine_info
 from std3_jax.rundir import RunDir
 
 if __package__:

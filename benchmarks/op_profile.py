@@ -58,7 +58,7 @@ from typing import Any
 import jax
 
 from std3_jax import trainer
-from std3_jax.machine import machine_info
+from std3_jax.provenance import machine_info
 from std3_jax.variants import make_hyperparams
 
 if __package__:

@@ -54,7 +54,7 @@ import time
 from collections.abc import Iterable
 from typing import Any
 
-from std3_jax.machine import machine_info
+from std3_jax.provenance import machine_info
 
 if __package__:
     from benchmarks import _common, single_run

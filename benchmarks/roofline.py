@@ -68,7 +68,7 @@ import optax
 
 from std3_jax import trainer
 from std3_jax.config import TrainConfig
-from std3_jax.machine import machine_info
+from std3_jax.provenance import machine_info
 from std3_jax.variants import VARIANTS as ALL_VARIANTS
 from std3_jax.variants import make_hyperparams, parse_variants, uses_smoothing
 

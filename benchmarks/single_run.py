@@ -53,7 +53,7 @@ import time
 from collections.abc import Sequence
 from typing import Any
 
-from std3_jax.machine import machine_info
+from std3_jax.provenance import machine_info
 from std3_jax.rundir import read_metrics
 from std3_jax.variants import VARIANTS
 

@@ -30,7 +30,7 @@ import sys
 import time
 from typing import Any
 
-from std3_jax.machine import machine_info
+from std3_jax.provenance import machine_info
 
 if __package__:
     from benchmarks import _common

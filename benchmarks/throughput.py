@@ -29,7 +29,7 @@ from typing import Any
 import jax
 
 from std3_jax.config import TrainConfig
-from std3_jax.machine import machine_info
+from std3_jax.provenance import machine_info
 from std3_jax.trainer import make_train
 from std3_jax.variants import VARIANTS
 

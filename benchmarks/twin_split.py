@@ -21,7 +21,7 @@ from jax.sharding import PartitionSpec as P
 
 from benchmarks import _common
 from std3_jax import trainer
-from std3_jax.machine import machine_info
+from std3_jax.provenance import machine_info
 from std3_jax.variants import make_hyperparams
 
 PLACEMENTS = ("one device", "replicated on 2", "twins split over 2")

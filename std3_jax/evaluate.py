@@ -138,7 +138,7 @@ def _main(args: argparse.Namespace) -> int:
     import numpy as np
 
     from std3_jax import roughness, runtime
-    from std3_jax.evaluation import make_episode_runner
+    from std3_jax.episodes import make_episode_runner
     from std3_jax.policy import choose_run, load_policy
     from std3_jax.rundir import RunDir
     from std3_jax.trainer import make_env

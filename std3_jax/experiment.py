@@ -31,8 +31,7 @@ from std3_jax.errors import (
     Std3Error,
     disk_full_reason,
 )
-from std3_jax.interrupts import StopFlag, overlapped, wait
-from std3_jax.loop import (
+from std3_jax.host_loop import (
     Hook,
     RoundReport,
     check_finite_hook,
@@ -44,8 +43,9 @@ from std3_jax.loop import (
     train_loop,
     unpad_runs,
 )
-from std3_jax.machine import library_versions, machine_info
+from std3_jax.interrupts import StopFlag, overlapped, wait
 from std3_jax.metrics_file import MetricsCheck
+from std3_jax.provenance import library_versions, machine_info
 from std3_jax.rundir import (
     CHECKPOINT_DIR,
     CONFIG_FILE,
@@ -350,7 +350,7 @@ def run(
       exact: pad the run axis to ≥ 2 runs per device, so that each run equals itself in any
         larger set bit for bit; a run alone then costs as much as two per device (ignored
         with `resume`: the directory's layout is kept).
-      tensorboard: also write TensorBoard scalars here (`loop.tensorboard_hook`).
+      tensorboard: also write TensorBoard scalars here (`host_loop.tensorboard_hook`).
       first_seed: the first seed: `seeds=2, first_seed=3` trains seeds 3 and 4, to add seeds
         to an experiment (ignored with `resume`: the directory's seeds are kept).
       retention: which chunk checkpoints the directory keeps (`rundir.Retention`; ignored

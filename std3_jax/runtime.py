@@ -30,7 +30,7 @@ import numpy as np
 from jax.experimental import multihost_utils
 
 from std3_jax.errors import ResourceError
-from std3_jax.machine import installed_version
+from std3_jax.provenance import installed_version
 
 # With `exact`, at least this many runs per device: XLA compiles a size-1 batch axis into an
 # unbatched program that rounds differently on CPU, so a run alone would not equal itself in

@@ -36,7 +36,7 @@ from envs.registry import PHYSICS_BACKENDS
 from envs.wrappers import FreshAutoResetWrapper
 from std3_jax import buffer, exploration, normalization, roughness, schedules
 from std3_jax.config import TrainConfig
-from std3_jax.evaluation import EpisodeMetrics, make_episode_runner
+from std3_jax.episodes import EpisodeMetrics, make_episode_runner
 from std3_jax.losses import ActorLossInfo, Losses, make_losses
 from std3_jax.networks import Actor, TwinCritic, to_env_units
 from std3_jax.variants import SCHEDULE_ADAPTIVE, SCHEDULE_LINEAR, HyperParams

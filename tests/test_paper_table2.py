@@ -11,7 +11,7 @@ import pytest
 
 from benchmarks import paper_table2 as t2
 from std3_jax import summary
-from std3_jax.machine import cpu_identity, cpu_model
+from std3_jax.provenance import cpu_identity, cpu_model
 from std3_jax.rundir import read_metrics
 
 # Bold cells of the paper's Table 2, rows whose rounded values leave no tie at the border.

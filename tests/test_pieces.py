@@ -3,7 +3,7 @@
 import json
 
 from benchmarks import _pieces
-from std3_jax.machine import machine_info
+from std3_jax.provenance import machine_info
 
 TRAINING_MACHINE = {"processor": "AMD EPYC", "jax_devices": ["cpu:0", "cpu:1"], "cpu_count": 2}
 

@@ -9,7 +9,7 @@ import pytest
 
 from std3_jax import experiment
 from std3_jax.config import TrainConfig
-from std3_jax.loop import TENSORBOARD_SCALARS
+from std3_jax.host_loop import TENSORBOARD_SCALARS
 
 TINY = TrainConfig(
     total_steps=700, warmup_steps=500, eval_every=100, eval_episodes=1, batch_size=16,

@@ -4,9 +4,10 @@ replay buffer keeps the agent's own action."""
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 from counter_env import ClippingEnv, CounterEnv
 
-from std3_jax.evaluation import make_episode_runner
+from std3_jax.episodes import make_episode_runner
 
 
 def _bang_bang(obs: jax.Array) -> jax.Array:
@@ -27,3 +28,21 @@ def test_an_env_without_executed_action_is_measured_on_the_policy_action() -> No
     episode = run(jax.random.PRNGKey(0))
     np.testing.assert_allclose(episode.actions[:, 0], [1.0, -1.0] * 4)
     np.testing.assert_allclose(episode.roughness, 4.0, rtol=1e-6)
+
+
+@pytest.mark.parametrize(
+    "old, new, name",
+    [
+        ("evaluation", "episodes", "make_episode_runner"),
+        ("machine", "provenance", "machine_info"),
+        ("loop", "host_loop", "train_loop"),
+    ],
+)
+def test_a_renamed_module_still_imports_under_its_old_name_with_a_warning(old, new, name):
+    import importlib
+    import sys
+
+    sys.modules.pop(f"std3_jax.{old}", None)
+    with pytest.warns(DeprecationWarning, match=f"std3_jax.{old} is now std3_jax.{new}"):
+        module = importlib.import_module(f"std3_jax.{old}")
+    assert getattr(module, name) is getattr(importlib.import_module(f"std3_jax.{new}"), name)
