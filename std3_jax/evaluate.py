@@ -153,6 +153,16 @@ def _main(args: argparse.Namespace) -> int:
         check_render_path(args.render, config.env)  # before anything compiles
     policy = load_policy(args.run_dir, variant, seed)
     env, info = make_env(config)
+    recorded = (spec.env.get("observation_size"), len(spec.env.get("action_low", [])))
+    built = (info.observation_size, int(np.asarray(info.action_low).size))
+    if recorded != built:
+        from std3_jax.errors import RunDirError
+
+        raise RunDirError(
+            f"{args.run_dir}: its policy takes {recorded[0]} observations and gives "
+            f"{recorded[1]} actions, but the env {config.env!r} has {built[0]} and "
+            f"{built[1]}; config.json names another env than the one it was trained on"
+        )
     weights = roughness.env_weights(config.roughness_norm, info.action_low, info.action_high)
     run = make_episode_runner(env, policy, info.episode_length, weights)
     keys = jax.random.split(jax.random.PRNGKey(EPISODE_KEY), args.episodes)

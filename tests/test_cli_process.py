@@ -380,13 +380,28 @@ def test_a_second_interrupt_exits_at_once_and_the_run_still_resumes(tmp_path, ca
         assert len(f.readlines()) == 1 + 2 * 2  # header + 2 chunks × 2 runs
 
 
+def _wait_until_it_catches(pid: int, signum: int) -> None:
+    """Until process `pid` has a handler for `signum` (its SigCgt mask in /proc)."""
+    deadline = time.time() + 60
+    while time.time() < deadline:
+        with open(f"/proc/{pid}/status") as f:
+            caught = next(line for line in f if line.startswith("SigCgt:"))
+        if int(caught.split()[1], 16) & (1 << (signum - 1)):
+            return
+        time.sleep(0.005)
+    raise AssertionError(f"process {pid} never caught signal {signum}")
+
+
 @pytest.mark.parametrize("name", ["SIGINT", "SIGTERM"])
 def test_a_signal_during_start_up_exits_at_once_in_one_line(name, tmp_path, cache):
     """Within the first second the process is importing JAX and brax: a KeyboardInterrupt
-    raised there could crash a C extension or be swallowed by one and train on."""
-    for delay in (0.05, 0.5):
+    raised there could crash a C extension or be swallowed by one and train on. The signal
+    goes as soon as the CLI's own code runs (its handler shows in /proc: before it, the
+    interpreter itself is starting), and half a second later."""
+    for delay in (0.0, 0.5):
         run = tmp_path / f"run{delay}"
         process = _start([*TINY, "--out", str(run)], cache)
+        _wait_until_it_catches(process.pid, signal.SIGTERM)
         time.sleep(delay)
         process.send_signal(getattr(signal, name))
         _, err = process.communicate(timeout=60)
@@ -395,3 +410,38 @@ def test_a_signal_during_start_up_exits_at_once_in_one_line(name, tmp_path, cach
             f"interrupted by {name} before training started; nothing was written"
         ], err
         assert not run.exists()
+
+
+def _evaluate(args, cache, **extra) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-m", "std3_jax.evaluate", *args],
+        capture_output=True,
+        text=True,
+        env=_env(1, cache, **extra),
+        timeout=600,
+    )
+
+
+def test_a_platform_without_a_backend_is_one_line_in_train_and_evaluate(finished_run, cache):
+    message = "error: JAX could not start its devices: JAX_PLATFORMS=cuda names a platform"
+    for result in (
+        _cli(["--resume", finished_run, "--total-steps", "900"], cache, JAX_PLATFORMS="cuda"),
+        _evaluate([finished_run, "--variant", "td3"], cache, JAX_PLATFORMS="cuda"),
+    ):
+        assert result.returncode == 4, result.stderr
+        assert _error_line(result).startswith(message), result.stderr
+
+
+def test_evaluate_of_a_run_whose_config_names_another_env_is_one_line(
+    finished_run, cache, tmp_path
+):
+    run = str(tmp_path / "run")
+    shutil.copytree(finished_run, run)
+    with open(os.path.join(run, "config.json")) as f:
+        meta = json.load(f)
+    meta["config"]["env"] = "mountain_car_continuous"  # 2 observations, not pendulum's 3
+    with open(os.path.join(run, "config.json"), "w") as f:
+        json.dump(meta, f)
+    result = _evaluate([run, "--variant", "td3"], cache)
+    assert result.returncode == 3, result.stderr
+    assert "its policy takes 3 observations and gives 1 actions, but the env" in _error_line(result)
