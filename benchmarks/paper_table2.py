@@ -102,17 +102,22 @@ class Budget:
     first N steps are the run at budget N). The budget is the smallest candidate at which
     TD3's median seed, by the mean of its B best evaluations in the last T_B, reaches
     `floor`; the largest when none does (`choose_budget`). `chosen` is that outcome, written
-    into the plan once the piece has landed (None: not measured, and the row cannot train)."""
+    into the plan once the piece has landed (None: not measured, and the row cannot train),
+    and `td3_roughness` TD3's pooled late ρ̃ there, which calibrates the adaptive band
+    (`presets.calibrated_thresholds`, sec. 5.2: ρ_M ≈ ½ TD3's ρ̃)."""
 
     floor: float
     candidates: tuple[int, ...] = (200_000, 300_000)
     chosen: int | None = None
+    td3_roughness: float | None = None
 
     def __post_init__(self) -> None:
         if not self.candidates or list(self.candidates) != sorted(set(self.candidates)):
             raise ValueError(f"budget candidates must increase, got {self.candidates}")
         if self.chosen is not None and self.chosen not in self.candidates:
             raise ValueError(f"chosen budget {self.chosen} is not a candidate")
+        if (self.chosen is None) != (self.td3_roughness is None):
+            raise ValueError("a measured budget sets chosen and td3_roughness together")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -191,7 +196,12 @@ class EnvPlan:
                 f"`python -m benchmarks.paper_table2 --envs {self.env} --budget`, then set "
                 "the plan's Budget.chosen to what it reports"
             )
-        return {**self.changes, "total_steps": self.budget.chosen}
+        band = presets.calibrated_thresholds(self.budget.td3_roughness)
+        return {
+            **self.changes,
+            "total_steps": self.budget.chosen,
+            **dict(zip(("rho_min", "rho_max"), band)),
+        }
 
     def budget_changes(self) -> dict[str, Any]:
         """The changes of the budget piece: the row's, at the largest candidate."""

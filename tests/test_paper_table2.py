@@ -496,3 +496,15 @@ def test_a_budget_piece_trains_td3_to_the_largest_candidate_and_reports(tmp_path
     assert {r["variant"] for r in rows} == {"td3"} and max(r["step"] for r in rows) == 400
     assert report == t2.choose_budget(rows, (0, 1), plan.budget, "pendulum")
     assert t2.load_results(results, "cpu") == {}  # the budget piece is not a row
+
+
+def test_a_measured_budget_gives_the_row_its_steps_and_its_calibrated_band():
+    budget = t2.Budget(floor=1000.0, chosen=300_000, td3_roughness=0.2)
+    plan = t2.EnvPlan("hopper", "paper", 3, {"eval_every": 2_500}, budget=budget)
+    rho_min, rho_max = t2.presets.calibrated_thresholds(0.2)
+    assert plan.row_changes() == {
+        "eval_every": 2_500, "total_steps": 300_000, "rho_min": rho_min, "rho_max": rho_max
+    }  # fmt: skip
+    assert plan.budget_changes() == {"eval_every": 2_500, "total_steps": 300_000}
+    with pytest.raises(ValueError, match="chosen and td3_roughness together"):
+        t2.Budget(floor=1.0, chosen=200_000)
