@@ -2,7 +2,7 @@
 
 Each row is a fresh process of one interpreter (`--python`, this one by default, e.g. the
 `.venv/bin/python` of two venvs that differ in one package) that imports what
-`python -m std3_jax.train` imports (`import std3_jax.train`) and then leaves as the CLI
+`python -m std3_jax.train` imports before it trains (`CLI_IMPORTS`) and then leaves as the CLI
 does (`runtime.exit_process`), or, with `--exits plain,cli`, also through the interpreter's
 own finalization (`sys.exit`). The parent times the whole process; the child reports how
 long its imports took and when its last line of Python ran, so the rest splits into the
@@ -57,10 +57,16 @@ PACKAGES = (
     "tensorstore",
     "matplotlib",
 )
-_CHILD = """
+# What `python -m std3_jax.train` imports before it trains: the CLI module itself is light
+# (the package loads its names lazily), its `main` imports the trainer and its libraries.
+CLI_IMPORTS = "import std3_jax.train, std3_jax.experiment"
+_CHILD = (
+    """
 import time
 start = time.perf_counter()
-import std3_jax.train
+"""
+    + CLI_IMPORTS
+    + """
 imports_s = time.perf_counter() - start
 import json, sys
 from importlib.metadata import version
@@ -71,6 +77,7 @@ if {exit!r} == "cli":
     runtime.exit_process(0)
 sys.exit(0)
 """
+)
 
 
 def child_code(exit_kind: str) -> str:
@@ -125,9 +132,9 @@ def parse_importtime(stderr: str) -> dict[str, float]:
 
 
 def import_breakdown(python: str) -> dict[str, float]:
-    """The cumulative import time of each of `PACKAGES` that `import std3_jax.train`
-    imports, in one `-X importtime` process of `python`."""
-    _, stderr, _, _ = _run(python, "-X", "importtime", "-c", "import std3_jax.train")
+    """The cumulative import time of each of `PACKAGES` that the CLI imports
+    (`CLI_IMPORTS`), in one `-X importtime` process of `python`."""
+    _, stderr, _, _ = _run(python, "-X", "importtime", "-c", CLI_IMPORTS)
     times = parse_importtime(stderr)
     return {name: round(times[name], 3) for name in PACKAGES if name in times}
 
