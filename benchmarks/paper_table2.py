@@ -243,6 +243,10 @@ _SPLIT3 = (
 # TD3's return the budget must reach on each locomotion env (`Budget.floor`): a policy that
 # hops, walks or runs, not one that stands.
 LOCOMOTION_FLOORS = {"hopper": 1000.0, "walker2d": 800.0, "ant": 800.0}
+# The budget pieces' outcomes (results/cpu/budget/ENV/budget.json): the chosen steps and
+# TD3's pooled late ρ̃ there. Hopper's median seed reaches 919 at 200 000 steps and 880 at
+# 300 000, under its floor of 1 000 at both, so its row trains at the larger candidate.
+LOCOMOTION_BUDGETS: dict[str, tuple[int, float]] = {"hopper": (300_000, 0.4306792060534159)}
 
 # Sec. 5.2's rule applied to TD3's pooled ρ̃ at the pendulum table's own 100 000 steps,
 # 0.117 ± 0.150 (5 seeds, results/investigations/pendulum_100k_td3_s_lin, AMD EPYC; group1's
@@ -312,7 +316,7 @@ SCALES: dict[str, dict[str, EnvPlan]] = {
                     seeds=3,
                     changes={"eval_every": 2_500},
                     groups=_SPLIT3,
-                    budget=Budget(floor=floor),
+                    budget=Budget(floor, (200_000, 300_000), *LOCOMOTION_BUDGETS.get(env, ())),
                 )
                 for env, floor in LOCOMOTION_FLOORS.items()
             ),
