@@ -1,4 +1,5 @@
-"""Shared test setup: a persistent compilation cache for the session.
+"""Shared test setup: a persistent compilation cache for the session, two host devices and
+the CLI's XLA:CPU options.
 
 Most tests compile the same small programs; with the cache each compiles once.
 """
@@ -12,6 +13,13 @@ os.environ.setdefault("XLA_PYTHON_CLIENT_PREALLOCATE", "false")
 
 import jax  # noqa: E402
 import pytest  # noqa: E402
+
+from std3_jax import runtime  # noqa: E402
+
+# The CLI's XLA:CPU options for every in-process test, before any test starts the backend:
+# else they would hold in a worker only if a CLI test ran first in it, and a run's last bits
+# (a borderline learning check among them) would depend on which tests shared its worker.
+runtime.use_xla_cpu_flags()
 
 jax.config.update(
     "jax_compilation_cache_dir",
