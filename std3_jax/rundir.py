@@ -351,6 +351,21 @@ def is_temporary(name: str) -> bool:
     return bool(_TMP_SUFFIX.search(name)) and _TMP_SUFFIX.sub("", name) in RUN_FILES
 
 
+def _check_can_write_in(folder: str) -> None:
+    """Raise unless a file can be made in `folder`: a probe, removed at once (permission
+    bits do not tell for root, nor for a read-only mount or an immutable folder)."""
+    probe = os.path.join(folder, f".write-probe-{os.getpid()}")
+    try:
+        with open(probe, "w"):
+            pass
+        os.remove(probe)
+    except OSError as err:
+        raise RunDirError(
+            f"cannot resume: {folder} is not writable ({err.strerror or err}); make it "
+            "writable, or copy the run to a folder that is"
+        ) from None
+
+
 def _without_empty(tree: Any) -> Any:
     """`tree` with zero-size leaves as None: orbax refuses to save them (an MJX pipeline
     state's `act` is [runs, 0]). They hold no data and are rebuilt from the template."""
@@ -446,6 +461,9 @@ class RunDir:
             raise RunDirError(f"cannot resume {self.path}: it has no {CONFIG_FILE} (not a run)")
         check_free(self.path, "resume")
         self._check_writable()
+        for folder in (self.path, self.file(CHECKPOINT_DIR)):
+            if os.path.isdir(folder):
+                _check_can_write_in(folder)
 
     # ----- writing ----------------------------------------------------------------------
     def create(self, overwrite: bool) -> None:

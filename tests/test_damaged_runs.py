@@ -361,3 +361,19 @@ def test_a_corrupt_policy_is_one_line_and_resume_writes_it_again(run, finished, 
     assert "policy is unreadable" in _error(capsys)
     assert train.main(["--resume", run, "--no-progress"]) == 0
     assert load_policy(run, "td3")(np.zeros(3)) == load_policy(finished, "td3")(np.zeros(3))
+
+
+def test_a_read_only_checkpoints_folder_is_refused_in_one_line_before_anything_changes(run, capsys):
+    """Made immutable with chattr, which binds root too (the suite may run as root, for whom
+    permission bits do not)."""
+    checkpoints = os.path.join(run, "checkpoints")
+    if subprocess.run(["chattr", "+i", checkpoints], capture_output=True).returncode != 0:
+        pytest.skip("chattr +i is not available here")
+    try:
+        before = _digest(run)
+        assert train.main(["--resume", run, "--total-steps", "800", "--no-progress"]) == RUNDIR
+        line = _error(capsys)
+        assert f"cannot resume: {checkpoints} is not writable" in line, line
+        assert _digest(run) == before
+    finally:
+        subprocess.run(["chattr", "-i", checkpoints], check=True)
