@@ -70,8 +70,9 @@ start = time.perf_counter()
 imports_s = time.perf_counter() - start
 import json, sys
 from importlib.metadata import version
+heavy = [name for name in ("jax", "brax", "mujoco") if name in sys.modules]
 print(json.dumps({{"imports_s": imports_s, "ml_dtypes": version("ml_dtypes"),
-                  "last_line": time.time()}}), flush=True)
+                  "imported": heavy, "last_line": time.time()}}), flush=True)
 if {exit!r} == "cli":
     from std3_jax import runtime
     runtime.exit_process(0)
@@ -109,6 +110,7 @@ def measure(python: str, exit_kind: str) -> dict[str, Any]:
         "python": python,
         "exit": exit_kind,
         "ml_dtypes": row["ml_dtypes"],
+        "imported": row["imported"],
         "wall_s": round(wall_s, 3),
         "imports_s": round(row["imports_s"], 3),
         "exit_s": round(exit_s, 3),

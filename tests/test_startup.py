@@ -31,7 +31,8 @@ def test_importtime_lines_give_each_modules_first_cumulative_time():
 def test_a_process_splits_into_start_imports_and_exit(exit_kind):
     row = startup.measure(sys.executable, exit_kind)
     assert row["exit"] == exit_kind and row["ml_dtypes"]
-    assert 0.1 < row["imports_s"] < row["wall_s"]  # JAX, brax and MuJoCo: never instant
+    assert row["imported"] == ["jax", "brax", "mujoco"]  # what the CLI imports before training
+    assert 0 < row["imports_s"] < row["wall_s"]
     # the child's clocks and the parent's agree: its last line runs before the parent sees
     # the exit, and after the interpreter has started
     assert 0 <= row["exit_s"] < row["wall_s"] and row["start_s"] > 0
