@@ -8,6 +8,16 @@ from __future__ import annotations
 import errno
 
 
+def first_line(err: BaseException, limit: int | None = None) -> str:
+    """The first line of `err`'s message (its type's name if empty), cut to `limit`
+    characters: what a one-line error quotes of a library's exception."""
+    text = str(err).strip()
+    line = text.splitlines()[0] if text else type(err).__name__
+    if limit is not None and len(line) > limit:
+        line = line[: limit - 3] + "..."
+    return line
+
+
 class Std3Error(Exception):
     """An expected failure: the CLI prints `error: <message>` and exits with `exit_code`."""
 

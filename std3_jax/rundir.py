@@ -41,7 +41,7 @@ import numpy as np
 import orbax.checkpoint as ocp
 
 from std3_jax.config import RENAMED, TrainConfig, from_dict, to_dict
-from std3_jax.errors import ConfigError, RunDirError
+from std3_jax.errors import ConfigError, RunDirError, first_line
 from std3_jax.metrics_file import MetricsCheck, check_metrics, read_metrics
 from std3_jax.runlock import LOCK_FILE, check_free
 from std3_jax.sweep import Sweep, as_sweep, keys, label, variant_points
@@ -577,11 +577,9 @@ class RunDir:
             with _checkpointer() as checkpointer:
                 return checkpointer.restore(path)  # saved as numpy: restored as numpy
         except Exception as err:  # noqa: BLE001 - any damage: one line naming the folder
-            reason = str(err).splitlines()[0] if str(err) else type(err).__name__
-            reason = reason if len(reason) <= 100 else reason[:97] + "..."
             raise RunDirError(
-                f"{path} is unreadable ({reason}); --resume {self.path} writes it again from "
-                "the last checkpoint, if the run kept one"
+                f"{path} is unreadable ({first_line(err, 100)}); --resume {self.path} writes "
+                "it again from the last checkpoint, if the run kept one"
             ) from None
 
     def checkpoints(self, keep: int = Retention.keep) -> CheckpointStore:
@@ -702,9 +700,10 @@ class CheckpointStore:
             return
         moved = self._set_aside(step)
         log.info("checkpoint %s is unreadable (%s); moved to %s", step, err, moved)
-        reason = str(err).splitlines()[0] if str(err) else type(err).__name__
-        reason = reason if len(reason) <= 100 else reason[:97] + "..."
-        print(f"warning: checkpoint {step} is unreadable ({reason}); moved it to {moved}")
+        print(
+            f"warning: checkpoint {step} is unreadable ({first_line(err, 100)}); moved it to "
+            f"{moved}"
+        )
 
     def _set_aside(self, step: int) -> str:
         os.makedirs(self.corrupt_directory, exist_ok=True)
@@ -724,9 +723,15 @@ def _drop_reports_of_abandoned_io() -> None:
     When one array of a checkpoint cannot be read or written (damage, a full disk), orbax's
     call ends and closes its event loop while tensorstore still completes the other array
     operations; each then reports "Event loop is closed" as an unraisable exception: tens to
-    hundreds of tracebacks after our one line. This hook drops exactly those and passes
-    every other one on; it is installed once, by the first checkpoint store or checkpointer.
+    hundreds of tracebacks after our one line (and asyncio logs the abandoned tasks). This
+    drops exactly those and passes every other one on; it is installed once, by the first
+    checkpoint store or checkpointer.
     """
+    # The same abandoned reads, when asyncio collects their tasks, log "Task exception was
+    # never retrieved" with the traceback; the failure itself has been raised and handled.
+    logging.getLogger("asyncio").addFilter(
+        lambda record: not record.getMessage().startswith("Task exception was never retrieved")
+    )
     previous = sys.unraisablehook
 
     def hook(unraisable: Any) -> None:

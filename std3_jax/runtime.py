@@ -29,7 +29,7 @@ import jax
 import numpy as np
 from jax.experimental import multihost_utils
 
-from std3_jax.errors import ResourceError
+from std3_jax.errors import ResourceError, first_line
 from std3_jax.provenance import installed_version
 
 # With `exact`, at least this many runs per device: XLA compiles a size-1 batch axis into an
@@ -137,8 +137,7 @@ def start_devices() -> list[jax.Device]:
     try:
         return list(jax.devices())
     except RuntimeError as err:
-        first = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
-        raise ResourceError(f"JAX could not start its devices: {first}") from None
+        raise ResourceError(f"JAX could not start its devices: {first_line(err)}") from None
     except AssertionError:  # JAX_PLATFORMS naming a platform with no plugin installed (cuda)
         platforms = os.environ.get("JAX_PLATFORMS", "")
         raise ResourceError(
@@ -244,8 +243,7 @@ def initialize_processes(
             initialization_timeout=timeout_s,
         )
     except (RuntimeError, ValueError) as err:
-        first = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
-        raise ResourceError(f"jax.distributed could not start: {first}") from None
+        raise ResourceError(f"jax.distributed could not start: {first_line(err)}") from None
     return jax.process_index(), jax.process_count()
 
 
