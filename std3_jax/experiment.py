@@ -296,8 +296,9 @@ def prepare_resume(out_dir: str, total_steps: int | None = None) -> Prepared:
             f"{run_dir.file('config.json')} does not match this version's env "
             f"{spec.config.env!r}: recorded {spec.env}, built {recorded.env}"
         )
-    prepared = Prepared(run_dir, spec, setup, devices, resume=True, overwrite=False)
-    prepared.metrics = metrics
+    prepared = Prepared(
+        run_dir, spec, setup, devices, resume=True, overwrite=False, metrics=metrics
+    )
     check_memory(spec.config, setup, *prepared.memory_share())
     return prepared
 
