@@ -132,9 +132,11 @@ class Group:
     seeds: int | None = None
 
 
-def _covers_the_seven(groups: Sequence[tuple[str, ...]]) -> bool:
-    covered = {v for group in groups for v in group}
-    return covered == set(ALL_VARIANTS) and all(g[0] == "td3" for g in groups)
+def _covers_the_seven(groups: Sequence[tuple[str, ...]], td3_from_budget: bool = False) -> bool:
+    covered = [v for group in groups for v in group]
+    if td3_from_budget:  # the six others, once each; TD3 is the budget piece's
+        return sorted(covered) == sorted(v for v in ALL_VARIANTS if v != "td3")
+    return set(covered) == set(ALL_VARIANTS) and all(g[0] == "td3" for g in groups)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -150,11 +152,24 @@ class EnvPlan:
     reruns: tuple[Rerun, ...] = ()
     seed_blocks: tuple[SeedBlock, ...] = ()
     budget: Budget | None = None
+    # TD3's rows are the budget piece's (its first total_steps; TD3 reads no schedule), and
+    # the groups hold the six other variants: TD3 is trained once, not once per group.
+    td3_from_budget: bool = False
 
     def __post_init__(self) -> None:
         if self.budget is not None and "total_steps" in self.changes:
             raise ValueError(f"{self.env}: a plan with a budget takes total_steps from it")
-        if not _covers_the_seven(self.groups):
+        if self.td3_from_budget:
+            if self.budget is None or self.reruns or self.seed_blocks:
+                raise ValueError(
+                    f"{self.env}: td3_from_budget needs a budget, and no reruns or seed blocks"
+                )
+            if not _covers_the_seven(self.groups, td3_from_budget=True):
+                raise ValueError(
+                    f"{self.env}: with td3_from_budget the groups hold the six variants other "
+                    "than td3, each once"
+                )
+        elif not _covers_the_seven(self.groups):
             raise ValueError(f"{self.env}: groups must cover the seven variants, td3 first")
         for rerun in self.reruns:
             v = rerun.variants
@@ -210,9 +225,13 @@ class EnvPlan:
 
     def trained_groups(self) -> list[Group]:
         """Every group in training order: the groups, the reruns, then the seed blocks'."""
-        base = (
-            ["all"] if len(self.groups) == 1 else [f"group{i + 1}" for i in range(len(self.groups))]
-        )
+        if self.td3_from_budget:  # named by their variants: std3_s_fix, …
+            base = ["_and_".join(v.removeprefix("std3_") for v in g) for g in self.groups]
+            base = [f"std3_{name}" if len(g) == 1 else name for name, g in zip(base, self.groups)]
+        elif len(self.groups) == 1:
+            base = ["all"]
+        else:
+            base = [f"group{i + 1}" for i in range(len(self.groups))]
         # Until the budget is measured the groups have names but no budget; `main` asks
         # `row_changes` first, which refuses to train them.
         measured = self.budget is None or self.budget.chosen is not None
@@ -239,6 +258,11 @@ _SPLIT3 = (
     ("td3", "std3_c_fix", "std3_c_lin"),
     ("td3", "std3_s_adapt", "std3_c_adapt"),
 )
+
+# One variant per group and TD3 from the budget piece (`EnvPlan.td3_from_budget`): on the
+# 2-core box a locomotion group of 3 seeds takes about 2 h (the budget piece's 122 min for
+# hopper), so each piece fits a working period and TD3 is not retrained beside every group.
+_ONE_EACH = tuple((v,) for v in ALL_VARIANTS if v != "td3")
 
 # TD3's return the budget must reach on each locomotion env (`Budget.floor`): a policy that
 # hops, walks or runs, not one that stands.
@@ -309,14 +333,16 @@ SCALES: dict[str, dict[str, EnvPlan]] = {
             # backend, at a budget measured first (`Budget`, `--budget`). An evaluation every
             # 2 500 steps: the last 20 % of 200 000 steps holds 16 per seed, of 300 000 24
             # (the paper's 1 000 000 steps at k_e = 5 000 hold 40), so that B = 5 selects.
+            # TD3's rows are the budget piece's; the six others train one per group.
             *(
                 EnvPlan(
                     env,
                     "paper",
                     seeds=3,
                     changes={"eval_every": 2_500},
-                    groups=_SPLIT3,
+                    groups=_ONE_EACH,
                     budget=Budget(floor, (200_000, 300_000), *LOCOMOTION_BUDGETS.get(env, ())),
+                    td3_from_budget=True,
                 )
                 for env, floor in LOCOMOTION_FLOORS.items()
             ),
@@ -496,7 +522,7 @@ def _merge_seed_set(groups: list[dict[str, Any]], plan: EnvPlan) -> dict[str, An
     compared with that group's own TD3 (`env_summary_of`)."""
     td3_per_group = False
     for group in groups[1:]:
-        if group["td3_rows"] != groups[0]["td3_rows"]:
+        if group["td3_rows"] and group["td3_rows"] != groups[0]["td3_rows"]:
             if _same_machine(groups[0]["timing"], group["timing"]):
                 raise ValueError(
                     f"{group['path']}: TD3's rows differ from the first group's of its seeds, "
@@ -535,6 +561,43 @@ def _merge_seed_set(groups: list[dict[str, Any]], plan: EnvPlan) -> dict[str, An
     }
 
 
+# Config fields in which the budget piece may differ from the row's groups and still be
+# TD3's row: its length (the row takes its first total_steps), the adaptive band (which TD3
+# does not read) and the regulariser terms a TD3-only program leaves out.
+_BUDGET_MAY_DIFFER = ("total_steps", "rho_min", "rho_max", "use_smoothing", "use_spatial")
+
+
+def _budget_as_td3_group(env_dir: str, plan: EnvPlan, first: Mapping[str, Any]) -> dict[str, Any]:
+    """The env's budget piece (`budget_dir`) read as the group that holds TD3's rows: its
+    rows up to the row's total_steps, checked to be trained with the row's config otherwise
+    (`_BUDGET_MAY_DIFFER`) and the same seeds."""
+    scale_dir = os.path.dirname(os.path.normpath(env_dir))
+    path = os.path.join(scale_dir, "budget", plan.env)
+    if not os.path.isdir(path):
+        raise ValueError(f"{env_dir}: TD3's rows come from the budget piece, and {path} is missing")
+    group = _read_group(os.path.dirname(path), plan.env)
+    total_steps = first["total_steps"]
+    theirs = dataclasses.replace(first["config"], **{
+        f: getattr(group["config"], f) for f in _BUDGET_MAY_DIFFER
+    })  # fmt: skip
+    if theirs != group["config"] or group["total_steps"] < total_steps:
+        raise ValueError(
+            f"{path}: the budget piece was trained with another config than {first['path']} "
+            f"(beyond {', '.join(_BUDGET_MAY_DIFFER)}), so it cannot be TD3's row"
+        )
+    if group["seeds"] != first["seeds"]:
+        raise ValueError(f"{path}: the budget piece's seeds differ from {first['path']}'s")
+    rows = [r for r in group["rows"] if r["step"] <= total_steps]
+    return dict(
+        group,
+        name="budget",
+        rows=rows,
+        td3_rows=rows,
+        total_steps=total_steps,
+        config=dataclasses.replace(group["config"], total_steps=total_steps),
+    )
+
+
 def _seed_text(seeds: Sequence[int]) -> str:
     """0-2 for a contiguous seed set, else the seeds by commas."""
     seeds = sorted(seeds)
@@ -561,6 +624,8 @@ def load_env_results(env_dir: str, plan: EnvPlan) -> dict[str, Any] | None:
         return None
     groups = [_read_group(env_dir, name) for name in names]
     total_steps = groups[0]["total_steps"]
+    if plan.td3_from_budget:
+        groups.insert(0, _budget_as_td3_group(env_dir, plan, groups[0]))
     by_seeds: dict[tuple[int, ...], list[dict[str, Any]]] = {}
     for group in groups:
         if group["total_steps"] != total_steps:
@@ -682,6 +747,8 @@ def build_table(results: Mapping[str, Mapping[str, Any]], scale: str) -> tuple[s
             "summary": env_summary["variants"],
             "timings": loaded["timings"],
         }
+        if SCALES[scale][env].td3_from_budget:
+            report["envs"][env]["td3_from_budget"] = True
         if loaded["replaced"]:
             report["envs"][env]["replaced"] = loaded["replaced"]
         if len(loaded["seed_sets"]) > 1:
@@ -730,11 +797,21 @@ def _markdown(report: dict[str, Any], complete: Mapping[str, Any]) -> str:
                 if v in paper:
                     text += f" *(paper {paper[v][0]:+.2f} ± {paper[v][1]:.2f})*"
                 row.append(text)
-            mark = (" †" if "td3_by_group" in entry else "") + (" ‡" if "replaced" in entry else "")
+            mark = " ¶" if entry.get("td3_from_budget") else ""
+            mark += " †" if "td3_by_group" in entry else ""
+            mark += " ‡" if "replaced" in entry else ""
             mark += " §" if "seed_sets" in entry or "pending" in entry else ""
             lines.append(f"| {env}{mark} | " + " | ".join(row) + " |")
         lines.append("")
     for env, entry in report["envs"].items():
+        if entry.get("td3_from_budget"):
+            lines += [
+                f"¶ {env}: TD3's row is its budget piece's (`results/{report['scale']}/budget/"
+                f"{env}/`, its first {entry['total_steps']} steps), trained once in a program",
+                "without the regularisers' terms; each other variant trained in a group of its",
+                "own, with the same config and seeds.",
+                "",
+            ]
         if "td3_by_group" in entry:
             machines = "; ".join(f"{g}: {m}" for g, m in entry["machines"].items())
             lines += [

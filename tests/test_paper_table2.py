@@ -12,7 +12,7 @@ import pytest
 from benchmarks import paper_table2 as t2
 from std3_jax import summary
 from std3_jax.provenance import cpu_identity, cpu_model
-from std3_jax.rundir import read_metrics
+from std3_jax.rundir import RunDir, read_metrics
 
 # Bold cells of the paper's Table 2, rows whose rounded values leave no tie at the border.
 PAPER_BOLD = {
@@ -68,14 +68,27 @@ def test_best_row_of_the_paper():
     assert counts == expected
 
 
-def test_plans_cover_every_variant_with_td3_in_each_group():
+def test_plans_cover_every_variant_with_td3_in_each_group_or_from_the_budget():
     for plans in t2.SCALES.values():
         for plan in plans.values():
-            assert {v for g in plan.groups for v in g} == set(t2.ALL_VARIANTS)
-            assert all(g[0] == "td3" for g in plan.groups)
+            held = [v for g in plan.groups for v in g]
+            if plan.td3_from_budget:
+                assert sorted(held + ["td3"]) == sorted(t2.ALL_VARIANTS)
+            else:
+                assert set(held) == set(t2.ALL_VARIANTS)
+                assert all(g[0] == "td3" for g in plan.groups)
     assert set(t2.SCALES["paper"]) == set(t2.PAPER_NAMES)
     with pytest.raises(ValueError, match="seven variants"):
         t2.EnvPlan("pendulum", "quick", 1, groups=(("td3", "std3_c_lin"),))
+    budget = t2.Budget(floor=1.0)
+    with pytest.raises(ValueError, match="six variants other than td3"):
+        t2.EnvPlan("hopper", "paper", 3, budget=budget, td3_from_budget=True)
+    with pytest.raises(ValueError, match="needs a budget"):
+        t2.EnvPlan("hopper", "paper", 3, groups=t2._ONE_EACH, td3_from_budget=True)
+    plan = t2.EnvPlan(
+        "hopper", "paper", 3, groups=t2._ONE_EACH, budget=budget, td3_from_budget=True
+    )
+    assert plan.group_names() == [v for v in t2.ALL_VARIANTS if v != "td3"]
 
 
 def _read(path):
@@ -508,3 +521,36 @@ def test_a_measured_budget_gives_the_row_its_steps_and_its_calibrated_band():
     assert plan.budget_changes() == {"eval_every": 2_500, "total_steps": 300_000}
     with pytest.raises(ValueError, match="chosen and td3_roughness together"):
         t2.Budget(floor=1.0, chosen=200_000)
+
+
+def test_a_row_with_td3_from_its_budget_piece_takes_td3s_first_steps_from_it(tmp_path, monkeypatch):
+    budget = t2.Budget(floor=-5000.0, candidates=(300, 400), chosen=300, td3_roughness=0.1)
+    plan = t2.EnvPlan(
+        "pendulum", "paper", seeds=2, groups=t2._ONE_EACH, budget=budget, td3_from_budget=True
+    )
+    monkeypatch.setitem(t2.SCALES["cpu"], "pendulum", plan)
+    work, results = str(tmp_path / "work"), str(tmp_path / "results")
+    common = [*TINY, "--work", work, "--results", results]
+    t2.main(["--envs", "pendulum", "--budget", *common])
+    t2.main(["--envs", "pendulum", "--groups", "std3_c_fix", *common])
+    budget_rows = read_metrics(
+        os.path.join(t2.budget_dir(results, "cpu", "pendulum"), "metrics.csv")
+    )
+    loaded = t2.load_results(results, "cpu")["pendulum"]
+    assert loaded["variants"] == ["td3", "std3_c_fix"] and loaded["total_steps"] == 300
+    td3 = [r for r in loaded["rows"] if r["variant"] == "td3"]
+    assert td3 == [r for r in budget_rows if r["step"] <= 300] and len(td3) < len(budget_rows)
+    group = RunDir(os.path.join(results, "cpu", "pendulum", "std3_c_fix")).read_spec()
+    assert list(group.variant_names) == ["std3_c_fix"] and group.config.total_steps == 300
+    report = json.loads(_read(os.path.join(results, "table2.json")))["envs"]["pendulum"]
+    assert report["td3_from_budget"] and set(report["relative"]["performance"]) == {
+        "td3", "std3_c_fix"
+    }  # fmt: skip
+    assert "¶ pendulum: TD3's row is its budget piece's" in _read(
+        os.path.join(results, "table2.md")
+    )
+    # A budget piece trained with another config than the row's cannot be TD3's row.
+    first = t2._read_group(os.path.join(results, "cpu", "pendulum"), "std3_c_fix")
+    other = dict(first, config=first["config"].replace(gamma=0.5))
+    with pytest.raises(ValueError, match="another config"):
+        t2._budget_as_td3_group(os.path.join(results, "cpu", "pendulum"), plan, other)

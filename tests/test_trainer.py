@@ -337,3 +337,22 @@ def test_a_run_of_the_old_evaluation_stream_opens_but_does_not_resume(tmp_path):
         experiment.prepare_resume(out, total_steps=900)
     with open(path) as f:
         assert "eval_stream" not in json.load(f)  # refused before anything changed
+
+
+def test_td3s_first_steps_of_a_longer_run_are_the_run_at_the_shorter_budget():
+    # A locomotion row takes TD3's rows from its budget piece, trained to the largest
+    # candidate budget: TD3 reads no schedule, so its first N steps are the run at N.
+    short, long = TINY.replace(total_steps=700), TINY.replace(total_steps=900)
+    keys = jnp.stack([jax.random.PRNGKey(5), jax.random.PRNGKey(6)])
+    results = []
+    for config in (short, long):
+        train = make_train(config)
+        state = jax.jit(jax.vmap(train.init))(keys, stack([make_hyperparams(config, "td3")] * 2))
+        round_ = jax.jit(jax.vmap(train.train_round))
+        metrics = []
+        for _ in range(short.num_chunks):
+            state, m = round_(state)
+            metrics.append(m.eval)
+        results.append((state.actor_params, state.critic_params, metrics))
+    for a, b in zip(jax.tree.leaves(results[0]), jax.tree.leaves(results[1])):
+        np.testing.assert_array_equal(a, b)
