@@ -43,6 +43,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import math
 import os
 import sys
 from collections.abc import Mapping, Sequence
@@ -455,6 +456,29 @@ def relative_cells(env_summary: Mapping[str, Any]) -> dict[str, dict[str, tuple[
     }
 
 
+PAPER_SEEDS = 5  # the paper's runs per cell (sec. 5.1)
+
+
+def agreement(
+    ours: Mapping[str, tuple[float, float]],
+    paper: Mapping[str, tuple[float, float]],
+    seeds: int,
+) -> dict[str, dict[str, Any]]:
+    """Per variant but TD3 (whose cells are 0 ± its own spread by definition), whether our
+    cell agrees with the paper's: |ours − paper| ≤ 2·√(s²/n + s_p²/n_p), the two means'
+    difference within twice its standard error, s and s_p the cells' stds (in % of TD3's
+    mean), n our seeds and n_p = 5 the paper's."""
+    cells = {}
+    for v, (mean, std) in ours.items():
+        if v == "td3" or v not in paper:
+            continue
+        p_mean, p_std = paper[v]
+        bound = 2.0 * math.sqrt(std**2 / seeds + p_std**2 / PAPER_SEEDS)
+        difference = mean - p_mean
+        cells[v] = {"difference": difference, "bound": bound, "agrees": abs(difference) <= bound}
+    return cells
+
+
 _MACHINE_FIELDS = ("processor", "cpu_id", "simd", "machine", "platform", "jax", "xla_flags")
 
 
@@ -747,6 +771,11 @@ def build_table(results: Mapping[str, Mapping[str, Any]], scale: str) -> tuple[s
             "summary": env_summary["variants"],
             "timings": loaded["timings"],
         }
+        if env in PAPER_TABLE2:
+            report["envs"][env]["agreement"] = {
+                metric: agreement(cells[metric], PAPER_TABLE2[env][metric], len(loaded["seeds"]))
+                for metric in METRICS
+            }
         if SCALES[scale][env].td3_from_budget:
             report["envs"][env]["td3_from_budget"] = True
         if loaded["replaced"]:
@@ -859,6 +888,33 @@ def _markdown(report: dict[str, Any], complete: Mapping[str, Any]) -> str:
         "|---" * (len(ALL_VARIANTS) + 1) + "|",
         "| ours | " + " | ".join(count(v, counts) for v in ALL_VARIANTS) + " |",
         "| paper, same envs | " + " | ".join(count(v, paper_counts) for v in ALL_VARIANTS) + " |",
+        "",
+        "## Agreement with the paper",
+        "",
+        "A cell agrees when |ours − paper| ≤ 2·√(s²/n + s_p²/5): the two means differ by at",
+        "most twice the standard error of their difference (s, s_p the cells' stds in % of",
+        "TD3's mean, n our seeds, 5 the paper's). Each env has 12 cells (6 variants × 2).",
+        "",
+        "| env | performance | roughness | agreeing | differing cells (ours − paper, bound) |",
+        "|---|---|---|---|---|",
+    ]
+    for env, e in report["envs"].items():
+        if "agreement" not in e:
+            continue
+        agreeing = {m: sum(c["agrees"] for c in e["agreement"][m].values()) for m in METRICS}
+        compared = sum(len(e["agreement"][m]) for m in METRICS)
+        off = "; ".join(
+            f"{v} {m[:4]}. {c['difference']:+.1f} (±{c['bound']:.1f})"
+            for m in METRICS
+            for v, c in e["agreement"][m].items()
+            if not c["agrees"]
+        )
+        lines.append(
+            f"| {env} | {agreeing['performance']}/{len(e['agreement']['performance'])} | "
+            f"{agreeing['roughness']}/{len(e['agreement']['roughness'])} | "
+            f"{sum(agreeing.values())}/{compared} | {off or '–'} |"
+        )
+    lines += [
         "",
         "## Budgets and wall times",
         "",

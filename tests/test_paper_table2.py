@@ -554,3 +554,18 @@ def test_a_row_with_td3_from_its_budget_piece_takes_td3s_first_steps_from_it(tmp
     other = dict(first, config=first["config"].replace(gamma=0.5))
     with pytest.raises(ValueError, match="another config"):
         t2._budget_as_td3_group(os.path.join(results, "cpu", "pendulum"), plan, other)
+
+
+def test_a_cell_agrees_with_the_papers_within_twice_the_standard_error_of_the_difference():
+    ours = {"td3": (0.0, 10.0), "std3_c_lin": (-10.0, 3.0), "std3_s_lin": (5.0, 3.0)}
+    paper = {"td3": (0.0, 5.0), "std3_c_lin": (-14.0, 2.0), "std3_s_lin": (0.0, 2.0)}
+    cells = t2.agreement(ours, paper, seeds=3)
+    bound = 2 * (3.0**2 / 3 + 2.0**2 / 5) ** 0.5  # 3.97
+    assert set(cells) == {"std3_c_lin", "std3_s_lin"}  # TD3's cells are 0 by definition
+    assert cells["std3_c_lin"] == {
+        "difference": 4.0,
+        "bound": pytest.approx(bound),
+        "agrees": False,
+    }
+    assert cells["std3_s_lin"]["difference"] == 5.0 and not cells["std3_s_lin"]["agrees"]
+    assert t2.agreement(ours, paper, seeds=1)["std3_c_lin"]["agrees"]  # 2·√(9 + 0.8) = 6.26
