@@ -11,7 +11,7 @@ XLA device, `jax.jit(jax.vmap(train_chunk))` as `throughput.py` measures it:
   `--alternations` times in separate processes (what a user would run; noisier).
 
     python -m benchmarks.compare_revisions --base 1c811b9 \\
-        --out benchmarks/results_throughput_refactor.json
+        --out benchmarks/results/compare_revisions/refactor_xeon.json
 """
 
 from __future__ import annotations

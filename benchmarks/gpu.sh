@@ -4,7 +4,7 @@
 # the peers at 1, 16 and 256 seeds (PEERS=0 leaves them out; not yet timed on a GPU: on the
 # 2-core CPU box their 1-seed rows alone take about 17 min).
 #
-#   bash benchmarks/gpu.sh            # writes benchmarks/results_gpu/*.json
+#   bash benchmarks/gpu.sh            # writes benchmarks/results/gpu/*.json
 #   OUT=/tmp/gpu PEERS=0 bash benchmarks/gpu.sh
 #
 # Every script prints the machine it ran on (machine_info). The peers' venv gets jax[cuda12]
@@ -15,7 +15,7 @@
 # Where JAX finds none, the script stops before it measures or writes anything.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-OUT=${OUT:-benchmarks/results_gpu}
+OUT=${OUT:-benchmarks/results/gpu}
 PY=${PYTHON:-python}
 backend=$("$PY" -c "import jax; print(jax.default_backend())") || backend="none: jax did not import"
 if [ "$backend" != gpu ]; then

@@ -57,7 +57,7 @@ def main() -> None:
     parser.add_argument("--threshold", type=float, default=None, help="a 'solved' eval return")
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     parser.add_argument("--out", default="runs/learning_envs")
-    parser.add_argument("--results", default="benchmarks/results_learning_envs.jsonl")
+    parser.add_argument("--results", default="benchmarks/results/learning_envs/backends.jsonl")
     args = parser.parse_args()
 
     _common.setup_process()  # as `python -m std3_jax.train` does

@@ -14,7 +14,7 @@ run that does not learn; then our ratio to each peer in each of the three (`wall
 rejax. Reports from before 2026-12-21 have no `process_wall_s`.
 
     python -m benchmarks.peers [--seeds 1,2,4,8] [--repeats 1] [--scaling-repeats 1]
-        [--sb3-threads 1,C] [--out benchmarks/results_peers.json]
+        [--sb3-threads 1,C] [--out benchmarks/results/peers/NAME.json]
     python -m benchmarks.peers --pool A.json B.json ...
 
 `--pool` measures nothing: it reads earlier reports and takes every repeat of every report

@@ -58,7 +58,7 @@ def use_all_cores() -> None:
 # - Region analysis lets copy insertion see that a loop body's gathers from the replay
 #   buffer read it before the buffer insert writes it in place: without it XLA copies each
 #   buffer field it both reads and writes in a step (here 2 × 4 MB per env step at a buffer
-#   of 2e5 transitions). It changes no bit (`benchmarks/copy_insertion.py`).
+#   of 2e5 transitions). It changes no bit (tests/test_runtime.py; docs/performance.md).
 # - An empty YNNPACK fusion list leaves the dots to XLA:CPU's own (Eigen) kernels instead
 #   of YNNPACK's: at our layer sizes they train 4-9 % faster and compile as fast
 #   (`benchmarks/compile_time.py --options ynnpack_dots`, docs/performance.md). They round
@@ -124,7 +124,7 @@ def exit_process(code: int) -> NoReturn:
 
     The interpreter's finalization ends with a garbage collection over every object still
     alive; with JAX, brax and MuJoCo imported that is about half a second of a CLI process
-    (`benchmarks/startup.py`). Freezing them first skips it. Only objects in reference
+    (docs/performance.md). Freezing them first skips it. Only objects in reference
     cycles then go without their finalizers, which the interpreter never promises at exit
     anyway; the run directory, its checkpoints and the TensorBoard writer are closed by then.
     """

@@ -12,13 +12,11 @@ import pytest
 
 from benchmarks import (
     _common,
-    cores,
     highway_throughput,
     op_profile,
     peers,
     roofline,
     single_run,
-    startup,
     throughput,
 )
 
@@ -60,14 +58,10 @@ def test_choose_counts_refuses_what_is_not_a_positive_integer(capsys, text, show
         (single_run, ["--settings", "default,fast"], "--settings 'fast': the valid ones are"),
         (single_run, ["--seeds", "4,x"], "--seeds 'x'"),
         (peers, ["--seeds", "1,2,x"], "--seeds 'x'"),  # before the peers' venv is created
-        (cores, ["--programs", "matmuls,fft"], "--programs 'fft': the valid ones are matmuls,"),
         (op_profile, ["--programs", "step"], "--programs 'step': the valid ones are train_chunk,"),
         (op_profile, ["--rounds", "0"], "--rounds must be >= 1, got 0"),
         (single_run, ["--repeats", "0"], "--repeats must be >= 1, got 0"),
         (single_run, ["--pool", "/no/report.json"], "--pool: cannot read /no/report.json"),
-        (startup, ["--exits", "cli,os_exit"], "--exits 'os_exit': the valid ones are cli, plain"),
-        (startup, ["--python", "/no/python"], "--python '/no/python' is not an executable"),
-        (startup, ["--repeats", "0"], "--repeats must be >= 1, got 0"),
     ],
 )
 def test_a_bad_list_stops_the_benchmark_before_it_starts(
@@ -92,30 +86,6 @@ def test_highway_throughput_counts(monkeypatch, capsys):
     with pytest.raises(SystemExit):
         highway_throughput._parse()
     assert "expected integers ≥ 1 separated by commas, got '0,64'" in capsys.readouterr().err
-
-
-def test_cores_scaling_is_every_copy_over_one_pinned_copy(monkeypatch):
-    rates = {  # (cores, copies) → the worker's median rate
-        ((0,), 1): 100.0,
-        ((1,), 1): 90.0,
-        ((0, 1), 1): 150.0,
-        ((0, 1), 2): 171.0,
-    }
-
-    def workers(program, jobs, args):
-        return [{"cores": list(c), "copies": n, "median_rate": rates[(c, n)]} for c, n in jobs]
-
-    monkeypatch.setattr(cores, "run_workers", workers)
-    rows = cores.measure("training", 0, 1, argparse.Namespace())
-    assert [r["setting"] for r in rows] == [
-        "alone, core 0",
-        "alone, core 1",
-        "alone, one device, both cores",
-        "together, one process per core",
-        "one process, one device per core",
-    ]
-    assert "scaling" not in rows[0] and "scaling" not in rows[1]
-    assert [r["scaling"] for r in rows[2:]] == [1.58, 2.0, 1.8]  # over (100 + 90) / 2
 
 
 def test_highway_throughput_parses_its_lists_without_jax():
@@ -166,7 +136,7 @@ def test_gpu_sh_stops_before_it_measures_where_jax_sees_no_gpu(tmp_path):
     """On a CPU-only jax, benchmarks/gpu.sh says what to install and writes nothing, rather
     than spending hours on CPU numbers filed as a GPU's."""
     script = os.path.join(_common.REPO, "benchmarks", "gpu.sh")
-    out = tmp_path / "results_gpu"
+    out = tmp_path / "gpu"
     env = {**_common.subprocess_env(), "PYTHON": sys.executable, "OUT": str(out)}
     result = subprocess.run(["bash", script], capture_output=True, text=True, env=env)
     assert result.returncode == 2, result.stderr

@@ -72,7 +72,8 @@ def test_fingerprint_ignores_total_steps_only():
 
 
 def test_schema_0_run_directory_is_read_with_its_renamed_field():
-    spec = RunDir(os.path.join(REPO, "benchmarks", "results_swingup")).read_spec()
+    swingup = os.path.join(REPO, "benchmarks", "results", "learning_envs", "swingup")
+    spec = RunDir(swingup).read_spec()  # a CLI run directory of 2026-12-14
     assert spec.config.fix_weight == 0.2  # was "smoothing_weight"
     assert spec.config.use_smoothing and not spec.config.use_spatial
     assert spec.variant_names == ["td3", "std3_c_lin"] and spec.seeds == (0, 1, 2)

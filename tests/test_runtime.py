@@ -138,8 +138,7 @@ def test_another_jaxlib_compiles_without_the_flags_and_says_so(monkeypatch):
 # of buffer-sized arrays in the compiled program and a hash of the state after the chunk.
 _CHUNK_SCRIPT = """
 import hashlib, json
-import jax, numpy as np
-from benchmarks.copy_insertion import buffer_copies
+import jax, numpy as np, re
 from std3_jax import runtime, trainer
 from std3_jax.config import TrainConfig
 from std3_jax.variants import make_hyperparams, stack
@@ -153,7 +152,9 @@ init = jax.jit(jax.vmap(lambda k, h: trainer.init(setup, k, h)))
 state = init(jax.random.split(jax.random.PRNGKey(0), 1), stack([make_hyperparams(config, "td3")]))
 chunk = jax.jit(jax.vmap(lambda s: trainer.train_chunk(setup, s)[0]), donate_argnums=0)
 compiled = chunk.lower(state).compile()
-copies = buffer_copies(compiled.as_text(), config.buffer_size)
+# copies of buffer-sized arrays, [buffer_size, ...] or [runs, buffer_size, ...]
+pattern = re.compile(rf"= f32\\[(\\d+,)?{config.buffer_size}[\\],].*\\bcopy\\(")
+copies = sum(1 for line in compiled.as_text().splitlines() if pattern.search(line))
 leaves = jax.tree.leaves(compiled(state))
 digest = hashlib.sha256(b"".join(np.asarray(x).tobytes() for x in leaves)).hexdigest()
 ynnpack = "ynn_fusion" in compiled.as_text()
