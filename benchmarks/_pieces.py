@@ -87,19 +87,19 @@ def train_piece(
     if state == "partial" and not (resume or overwrite):
         raise ConfigError(f"{work} holds an unfinished run; pass --resume or --overwrite")
     start = time.time()
+    if state == "partial" and resume:
+        prepared = experiment.prepare_resume(work)
+    else:
+        prepared = experiment.prepare(
+            config, list(variants), seeds, work, overwrite=overwrite, sweep=sweep,
+            first_seed=first_seed,
+        )  # fmt: skip
     experiment.run(
-        config,
-        list(variants),
-        seeds,
-        work,
-        first_seed=first_seed,
-        resume=state == "partial" and resume,
-        overwrite=overwrite,
+        prepared,
         progress=False,
         make_plots=False,
         log=lambda line: print(f"{work}: {line}", flush=True),
         hooks=[progress_hook(work, config.total_steps)],
-        sweep=sweep,
     )
     return time.time() - start
 

@@ -74,11 +74,7 @@ def main() -> None:
         out = os.path.join(args.out, f"{config.env}_{config.backend or 'default'}")
         t0 = time.time()
         result = experiment.run(
-            config,
-            args.variants,
-            args.seeds,
-            out,
-            overwrite=True,
+            experiment.prepare(config, args.variants, args.seeds, out, overwrite=True),
             progress=False,
             make_plots=False,
         )

@@ -14,6 +14,7 @@ import dataclasses
 import json
 import os
 import time
+import warnings
 from collections.abc import Callable, Iterator, Sequence
 from typing import Any, TypeVar
 
@@ -304,82 +305,52 @@ def prepare_resume(out_dir: str, total_steps: int | None = None) -> Prepared:
 
 
 def run(
-    config: TrainConfig | None = None,
-    variants: str | Sequence[str] = ("td3", "std3_c_lin"),
-    seeds: int = 3,
-    out_dir: str = "runs/default",
-    *,
-    resume: bool = False,
-    overwrite: bool = False,
-    total_steps: int | None = None,
+    prepared: Prepared | TrainConfig | None = None,
+    *legacy_args: Any,
     progress: bool = True,
-    summary_best: int | None = None,
-    summary_last_fraction: float | None = None,
+    hooks: Sequence[Hook] = (),
+    log: Callable[[str], None] | None = None,
     make_plots: bool = True,
     max_chunks: int | None = None,
-    hooks: Sequence[Hook] = (),
-    prepared: Prepared | None = None,
-    log: Callable[[str], None] | None = None,
-    sweep: sweep_lib.SweepLike = None,
-    exact: bool = False,
     tensorboard: str | None = None,
-    first_seed: int = 0,
-    retention: Retention = DEFAULT_RETENTION,
+    summary_best: int | None = None,
+    summary_last_fraction: float | None = None,
+    **legacy: Any,
 ) -> dict[str, Any]:
-    """Train all runs of `variants` × sweep points × `seeds` in one compiled program; write
-    `out_dir`.
+    """Train a prepared run: all its runs (variants × sweep points × seeds) in one compiled
+    program, writing its run directory.
+
+    What is trained is `prepared`, from `prepare(config, variants, seeds, out_dir, …)` (a new
+    run) or `prepare_resume(out_dir, total_steps)` (continue or extend one); the other
+    arguments say only how it is watched:
 
     Args:
-      config: the run configuration (ignored with `resume`: the directory's is used).
-      variants: variant names ("td3,std3_c_lin" or a list).
-      seeds: number of seeds per variant (seeds first_seed … first_seed + seeds − 1).
-      out_dir: the run directory (see `rundir`).
-      resume: continue the run in `out_dir` from its newest readable checkpoint.
-      overwrite: replace a run already in `out_dir` (otherwise a non-empty directory is
-        refused).
-      total_steps: with `resume`, extend the run to this many steps.
+      prepared: the checked run (nothing is written before this call).
       progress: show a progress bar over the rounds.
-      summary_best, summary_last_fraction: B and T_B/T_M of the summary protocol (sec. 5);
-        None: the env's default (`summary.default_protocol`).
+      hooks: extra `hook(report)` callables, called after the built-in ones every round.
+      log: called with a line at each stage before training (warm-up, compiling).
       make_plots: write the PNG plots.
       max_chunks: stop (checkpointed, resumable) after this many chunks in total.
-      hooks: extra `hook(report)` callables, called after the built-in ones every round.
-      prepared: the result of `prepare`/`prepare_resume`, when the caller checked first.
-      log: called with a line at each stage before training (warm-up, compiling).
-      sweep: traced hyperparameters to vary, e.g. `{"lin_max_weight": [0.2, 0.4]}`: every
-        combination of the values is trained for every variant and seed (`sweep`).
-      exact: pad the run axis to ≥ 2 runs per device, so that each run equals itself in any
-        larger set bit for bit; a run alone then costs as much as two per device (ignored
-        with `resume`: the directory's layout is kept).
       tensorboard: also write TensorBoard scalars here (`host_loop.tensorboard_hook`).
-      first_seed: the first seed: `seeds=2, first_seed=3` trains seeds 3 and 4, to add seeds
-        to an experiment (ignored with `resume`: the directory's seeds are kept).
-      retention: which chunk checkpoints the directory keeps (`rundir.Retention`; ignored
-        with `resume`: the directory's is kept).
+      summary_best, summary_last_fraction: B and T_B/T_M of the summary protocol (sec. 5);
+        None: the env's default (`summary.default_protocol`).
 
     Returns:
       The summary dict (also written to summary.json).
 
     Raises:
       Interrupted: on SIGINT/SIGTERM, after saving what the message says.
+
+    The 0.1 form `run(config, variants, seeds, out_dir, resume=…, overwrite=…, …)` still
+    works with a DeprecationWarning until 0.3.
     """
-    if prepared is None:
-        if resume:
-            prepared = prepare_resume(out_dir, total_steps)
-        else:
-            if config is None:
-                raise ConfigError("run() needs a config unless resume=True")
-            prepared = prepare(
-                config,
-                variants,
-                seeds,
-                out_dir,
-                overwrite=overwrite,
-                sweep=sweep,
-                exact=exact,
-                first_seed=first_seed,
-                retention=retention,
-            )
+    if not isinstance(prepared, Prepared):
+        prepared = _prepare_the_01_way(prepared, *legacy_args, **legacy)
+    elif legacy_args or legacy:
+        raise TypeError(
+            "run(prepared, …) takes only how the run is watched; what is trained (variants, "
+            f"seeds, sweep, …) goes to prepare(): got {', '.join(legacy) or 'positional'} too"
+        )
     protocol_given = summary_best is not None or summary_last_fraction is not None
     default_best, default_last = summary.default_protocol(prepared.spec.config.env)
     summary_best = default_best if summary_best is None else summary_best
@@ -412,6 +383,48 @@ def run(
         ):  # a finished run, summarised again from its metrics.csv
             result = resummarize(prepared.run_dir, summary_best, summary_last_fraction)
         return result
+
+
+def _prepare_the_01_way(
+    config: TrainConfig | None = None,
+    variants: str | Sequence[str] = ("td3", "std3_c_lin"),
+    seeds: int = 3,
+    out_dir: str = "runs/default",
+    *,
+    resume: bool = False,
+    overwrite: bool = False,
+    total_steps: int | None = None,
+    prepared: Prepared | None = None,
+    sweep: sweep_lib.SweepLike = None,
+    exact: bool = False,
+    first_seed: int = 0,
+    retention: Retention = DEFAULT_RETENTION,
+) -> Prepared:
+    """`run`'s 0.1 arguments → `prepare`/`prepare_resume`, with a DeprecationWarning."""
+    warnings.warn(
+        "experiment.run(config, variants, seeds, out_dir, …) is deprecated and goes in 0.3: "
+        "use experiment.run(experiment.prepare(config, variants, seeds, out_dir, …)) or "
+        "experiment.run(experiment.prepare_resume(out_dir))",
+        DeprecationWarning,
+        stacklevel=3,
+    )
+    if prepared is not None:
+        return prepared
+    if resume:
+        return prepare_resume(out_dir, total_steps)
+    if config is None:
+        raise ConfigError("run() needs a config unless resume=True")
+    return prepare(
+        config,
+        variants,
+        seeds,
+        out_dir,
+        overwrite=overwrite,
+        sweep=sweep,
+        exact=exact,
+        first_seed=first_seed,
+        retention=retention,
+    )
 
 
 def resummarize(run_dir: RunDir, best: int, last_fraction: float) -> dict[str, Any]:

@@ -250,7 +250,7 @@ def resolve(args: argparse.Namespace):
     out = args.out if args.out is not None else f"runs/{env}"
     if not out.strip():
         raise ConfigError("--out must be a non-empty path")
-    return config, ",".join(v.name for v in variants), seeds, first_seed, out
+    return config, variants, seeds, first_seed, out
 
 
 def _retention(args: argparse.Namespace):
@@ -391,7 +391,7 @@ def _main(args: argparse.Namespace) -> int:
         t0 = time.time()
         _signals_raise_keyboard_interrupt()
         result = experiment.run(
-            prepared=prepared,
+            prepared,
             progress=not args.no_progress,
             log=log,
             summary_best=best,

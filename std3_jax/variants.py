@@ -108,17 +108,18 @@ def get_variant(name: str) -> Variant:
     return VARIANTS[name]
 
 
-def parse_variants(spec: str | Sequence[str]) -> tuple[Variant, ...]:
-    """'td3,std3_c_lin' (or a list of names) → Variants, checked; a name given twice is an
-    error."""
-    names = spec.split(",") if isinstance(spec, str) else list(spec)
-    names = [n.strip() for n in names if n.strip()]
+def parse_variants(spec: str | Sequence[str | Variant]) -> tuple[Variant, ...]:
+    """'td3,std3_c_lin' (or a list of names, or of Variants: what `parse_variants` returned
+    passes through as it is) → Variants, checked; a name given twice is an error."""
+    items = spec.split(",") if isinstance(spec, str) else list(spec)
+    items = [i for i in items if isinstance(i, Variant) or i.strip()]
+    names = [i.name if isinstance(i, Variant) else i.strip() for i in items]
     if not names:
         raise ConfigError(f"no variant given; valid variants are: {', '.join(VARIANTS)}")
     twice = sorted({n for n in names if names.count(n) > 1})
     if twice:
         raise ConfigError(f"variant {twice[0]!r} is listed twice in {','.join(names)}")
-    return tuple(get_variant(n) for n in names)
+    return tuple(i if isinstance(i, Variant) else get_variant(n) for i, n in zip(items, names))
 
 
 @struct.dataclass

@@ -13,7 +13,6 @@ import pytest
 from benchmarks import (
     _common,
     highway_throughput,
-    op_profile,
     peers,
     roofline,
     single_run,
@@ -58,8 +57,6 @@ def test_choose_counts_refuses_what_is_not_a_positive_integer(capsys, text, show
         (single_run, ["--settings", "default,fast"], "--settings 'fast': the valid ones are"),
         (single_run, ["--seeds", "4,x"], "--seeds 'x'"),
         (peers, ["--seeds", "1,2,x"], "--seeds 'x'"),  # before the peers' venv is created
-        (op_profile, ["--programs", "step"], "--programs 'step': the valid ones are train_chunk,"),
-        (op_profile, ["--rounds", "0"], "--rounds must be >= 1, got 0"),
         (single_run, ["--repeats", "0"], "--repeats must be >= 1, got 0"),
         (single_run, ["--pool", "/no/report.json"], "--pool: cannot read /no/report.json"),
     ],
@@ -97,39 +94,6 @@ def test_highway_throughput_parses_its_lists_without_jax():
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.split() == ["[1,", "64]", "False"]
-
-
-@pytest.mark.parametrize(
-    "name, kind",
-    [
-        ("ynn_fusion.9", "dot"),
-        ("dot.3", "dot"),
-        ("copy.464", "copy"),
-        ("copy_bitcast_fusion.4", "copy"),
-        ("while.953", "control"),
-        ("multiply_add_fusion.10", "fusion"),
-        ("dynamic_update_slice", "other"),
-        ("ThunkExecutor::Execute", None),
-        ("end: copy", None),
-    ],
-)
-def test_op_profile_kinds_of_known_thunk_names(name, kind):
-    assert op_profile.op_kind(name) == kind
-
-
-def test_op_profile_finds_the_dot_of_a_traced_matmul(tmp_path):
-    import jax
-    import jax.numpy as jnp
-
-    matmul = jax.jit(lambda a, b: jnp.tanh(a @ b))
-    a, b = jnp.ones((100, 400)), jnp.ones((400, 300))
-    jax.block_until_ready(matmul(a, b))
-    with jax.profiler.trace(str(tmp_path)):
-        for _ in range(3):
-            jax.block_until_ready(matmul(a, b))
-    ns, count = op_profile.op_times(str(tmp_path))
-    assert count["dot"] >= 3 and ns["dot"] > 0
-    assert set(count) <= set(op_profile.KINDS)
 
 
 def test_gpu_sh_stops_before_it_measures_where_jax_sees_no_gpu(tmp_path):

@@ -146,16 +146,18 @@ def test_a_run_on_every_brax_backend_checkpoints_and_resumes(tmp_path, backend):
     on mjx end to end and round-trips every backend's state)."""
     config = _tiny_brax_config(backend)
     straight = str(tmp_path / "straight")
-    experiment.run(config, "td3", 1, straight, progress=False, make_plots=False)
+    experiment.run(experiment.prepare(config, "td3", 1, straight), progress=False, make_plots=False)
     rows = _stopped_after_one_chunk_and_resumed(config, str(tmp_path / "run"))
     assert rows == experiment.read_metrics(os.path.join(straight, "metrics.csv"))
 
 
 def _stopped_after_one_chunk_and_resumed(config: TrainConfig, out: str) -> list[dict]:
     """The metrics rows of a run stopped after its first chunk, then resumed to the end."""
-    experiment.run(config, "td3", 1, out, progress=False, make_plots=False, max_chunks=1)
+    experiment.run(
+        experiment.prepare(config, "td3", 1, out), progress=False, make_plots=False, max_chunks=1
+    )
     first = experiment.read_metrics(os.path.join(out, "metrics.csv"))
-    experiment.run(resume=True, out_dir=out, progress=False, make_plots=False)
+    experiment.run(experiment.prepare_resume(out), progress=False, make_plots=False)
     rows = experiment.read_metrics(os.path.join(out, "metrics.csv"))
     assert [r["step"] for r in rows] == [130, 160]
     assert rows[0] == first[0]

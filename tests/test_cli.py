@@ -10,6 +10,7 @@ import pytest
 from std3_jax import experiment, train
 from std3_jax.config import TrainConfig, parse_override
 from std3_jax.trainer import make_env
+from std3_jax.variants import VARIANTS
 
 CONFIG, RUNDIR, RESOURCE = 2, 3, 4
 
@@ -280,9 +281,11 @@ def test_the_flags_of_a_new_run_reach_its_config():
     assert (config.env, config.noise_type, config.gamma) == ("mountain_car_continuous", "ou", 0.99)
     assert (config.total_steps, config.eval_every, config.fix_weight) == (60_000, 10_000, 0.7)
     assert config.actor_hidden == (64, 64)
-    assert (variants, seeds, first_seed) == ("std3_s_adapt", 2, 7)
+    assert ([v.name for v in variants], seeds, first_seed) == (["std3_s_adapt"], 2, 7)
     assert out == "runs/mountain_car_continuous"
-    assert train.resolve(train.build_parser().parse_args([]))[1:4] == ("td3,std3_c_lin", 3, 0)
+    _, variants, seeds, first_seed, _ = train.resolve(train.build_parser().parse_args([]))
+    assert ([v.name for v in variants], seeds, first_seed) == (["td3", "std3_c_lin"], 3, 0)
+    assert variants == (VARIANTS["td3"], VARIANTS["std3_c_lin"])  # objects, to the spec
 
 
 def test_help_lists_every_env_and_variant_and_the_defaults(capsys):

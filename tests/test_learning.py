@@ -24,7 +24,9 @@ def test_td3_learns_pendulum_with_small_nets(tmp_path):
     """3 seeds in one program: at this budget one seed in three may still be learning (the
     last bits of the numerics decide which), so the check is on the median seed."""
     result = experiment.run(
-        SMALL_TD3, "td3", 3, os.path.join(tmp_path, "td3"), progress=False, make_plots=False
+        experiment.prepare(SMALL_TD3, "td3", 3, os.path.join(tmp_path, "td3")),
+        progress=False,
+        make_plots=False,
     )
     rows = experiment.read_metrics(os.path.join(tmp_path, "td3", "metrics.csv"))
     first, best = [], []
@@ -46,7 +48,7 @@ def test_default_run_table(tmp_path):
 
     config = presets.preset("pendulum", "quick")
     result = experiment.run(
-        config, "td3,std3_c_lin", 3, os.path.join(tmp_path, "d"), progress=False
+        experiment.prepare(config, "td3,std3_c_lin", 3, os.path.join(tmp_path, "d")), progress=False
     )
     td3, c_lin = result["variants"]["td3"], result["variants"]["std3_c_lin"]
     assert td3["median_seed_return"] >= -250

@@ -27,7 +27,9 @@ def test_readme_python_api_snippet_runs(tmp_path):
     run = str(tmp_path / "pendulum")
     tiny = dict(batch_size=16, buffer_size=600, actor_hidden=(8,), critic_hidden=(8,))
     config = TrainConfig(total_steps=600, warmup_steps=500, eval_every=100, **tiny)
-    experiment.run(config, "td3,std3_c_lin", 1, run, progress=False, make_plots=False)
+    experiment.run(
+        experiment.prepare(config, "td3,std3_c_lin", 1, run), progress=False, make_plots=False
+    )
     code = snippet.replace(
         BUDGET,
         "total_steps=600, warmup_steps=500, eval_every=100, eval_episodes=1, batch_size=16,"
@@ -68,7 +70,9 @@ def test_every_other_readme_python_block_runs_as_written(tmp_path):
     tiny = dict(batch_size=16, buffer_size=600, actor_hidden=(8,), critic_hidden=(8,))
     config = TrainConfig(total_steps=600, warmup_steps=500, eval_every=100, **tiny)
     run = str(tmp_path / "runs" / "pendulum")
-    experiment.run(config, "td3,std3_c_lin", 1, run, progress=False, make_plots=False)
+    experiment.run(
+        experiment.prepare(config, "td3,std3_c_lin", 1, run), progress=False, make_plots=False
+    )
     outputs = []
     for block in blocks:
         code = block.replace("1024", "8")

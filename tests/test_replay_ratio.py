@@ -57,7 +57,9 @@ def test_a_run_set_with_several_envs_trains_through_the_host_loop(tmp_path):
         **TINY,
     )  # fmt: skip
     out = str(tmp_path / "ratio")
-    result = experiment.run(config, "td3,std3_s_fix", 2, out, progress=False, make_plots=False)
+    result = experiment.run(
+        experiment.prepare(config, "td3,std3_s_fix", 2, out), progress=False, make_plots=False
+    )
     rows = experiment.read_metrics(os.path.join(out, "metrics.csv"))
     assert [r["step"] for r in rows] == [280] * 4 + [440] * 4
     assert set(result["variants"]) == {"td3", "std3_s_fix"}

@@ -82,7 +82,7 @@ def test_no_lock_is_created_by_a_probe_or_counted_as_a_file_of_the_run(tmp_path)
 
 def test_resume_and_overwrite_of_a_run_being_trained_are_refused_and_change_nothing(tmp_path):
     out = str(tmp_path / "run")
-    experiment.run(TINY, "td3", 1, out, progress=False, make_plots=False)
+    experiment.run(experiment.prepare(TINY, "td3", 1, out), progress=False, make_plots=False)
     run_files = experiment.RunDir(out).contents  # every entry but the lock itself
     before = {name: os.path.getmtime(os.path.join(out, name)) for name in run_files()}
     holder = _hold(out)  # as if a training process held it
@@ -96,7 +96,7 @@ def test_resume_and_overwrite_of_a_run_being_trained_are_refused_and_change_noth
         prepared.run_dir = experiment.RunDir(out)
         prepared.overwrite = True
         with pytest.raises(RunDirError, match="is training it"):
-            experiment.run(prepared=prepared, progress=False, make_plots=False)
+            experiment.run(prepared, progress=False, make_plots=False)
     finally:
         holder.stdin.close()
         holder.wait()

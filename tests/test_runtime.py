@@ -52,11 +52,11 @@ def test_a_single_run_trains_on_one_device_unpadded_and_resumes_bit_for_bit(tmp_
     prepared = experiment.prepare(TINY, "td3", 1, out)
     assert (len(prepared.layout.devices), prepared.num_padded) == (1, 1)
     assert not prepared.spec.exact
-    experiment.run(prepared=prepared, progress=False, make_plots=False, max_chunks=1)
+    experiment.run(prepared, progress=False, make_plots=False, max_chunks=1)
     assert RunDir(out).read_spec().exact is False  # config.json keeps the layout
-    experiment.run(resume=True, out_dir=out, progress=False, make_plots=False)
+    experiment.run(experiment.prepare_resume(out), progress=False, make_plots=False)
     full = str(tmp_path / "full")
-    experiment.run(TINY, "td3", 1, full, progress=False, make_plots=False)
+    experiment.run(experiment.prepare(TINY, "td3", 1, full), progress=False, make_plots=False)
     assert experiment.read_metrics(out + "/metrics.csv") == experiment.read_metrics(
         full + "/metrics.csv"
     )
@@ -66,8 +66,13 @@ def test_run_log_and_progress_bar_say_what_ran_where_and_how_fast(tmp_path, caps
     import jax as jax_
 
     out = str(tmp_path / "logged")
-    experiment.run(TINY, "td3,std3_c_fix", 1, out, progress=True, make_plots=False, max_chunks=1)
-    experiment.run(resume=True, out_dir=out, progress=True, make_plots=False)
+    experiment.run(
+        experiment.prepare(TINY, "td3,std3_c_fix", 1, out),
+        progress=True,
+        make_plots=False,
+        max_chunks=1,
+    )
+    experiment.run(experiment.prepare_resume(out), progress=True, make_plots=False)
     with open(RunDir(out).file("run.log")) as f:
         log = f.read()
     assert log.count('versions: {"std3-jax"') == 2 and f'"jax": "{jax_.__version__}"' in log
@@ -193,3 +198,15 @@ def test_the_dots_run_on_xla_s_own_kernels_unless_the_user_asks_for_ynnpack():
     assert ynnpack["ynnpack"]
     assert ynnpack["copies"] == ours["copies"] == 0
     assert ynnpack["state"] != ours["state"]
+
+
+def test_run_takes_a_prepared_run_and_the_01_arguments_with_a_deprecation_warning(tmp_path):
+    old, new = str(tmp_path / "old"), str(tmp_path / "new")
+    with pytest.warns(DeprecationWarning, match=r"experiment.run\(experiment.prepare\("):
+        experiment.run(TINY, "td3", 1, old, progress=False, make_plots=False)
+    experiment.run(experiment.prepare(TINY, "td3", 1, new), progress=False, make_plots=False)
+    assert experiment.read_metrics(old + "/metrics.csv") == experiment.read_metrics(
+        new + "/metrics.csv"
+    )
+    with pytest.raises(TypeError, match="goes to prepare"):
+        experiment.run(experiment.prepare_resume(new), seeds=2, progress=False)

@@ -86,7 +86,9 @@ def test_a_grid_compiles_once_and_each_point_equals_its_settings_alone(tmp_path,
     monkeypatch.setattr(experiment, "train_round", counted)
     swept_dir = str(tmp_path / "swept")
     result = experiment.run(
-        TINY, "std3_s_lin", 2, swept_dir, progress=False, make_plots=False, sweep=GRID
+        experiment.prepare(TINY, "std3_s_lin", 2, swept_dir, sweep=GRID),
+        progress=False,
+        make_plots=False,
     )
     assert len(traces) == 1  # 2 × 2 points × 2 seeds = 8 runs, one compiled chunk program
     rows = experiment.read_metrics(os.path.join(swept_dir, "metrics.csv"))
@@ -107,13 +109,9 @@ def test_a_grid_compiles_once_and_each_point_equals_its_settings_alone(tmp_path,
     alone_dir = str(tmp_path / "alone")
     # exact: 2 runs on 2 devices would otherwise be 1 per device, an unbatched program
     experiment.run(
-        TINY.replace(**point),
-        "std3_s_lin",
-        2,
-        alone_dir,
+        experiment.prepare(TINY.replace(**point), "std3_s_lin", 2, alone_dir, exact=True),
         progress=False,
         make_plots=False,
-        exact=True,
     )
     alone = experiment.read_metrics(os.path.join(alone_dir, "metrics.csv"))
     mine = [r for r in rows if r["lin_max_weight"] == 0.8 and r["f_p1"] == 0.3]
@@ -221,7 +219,9 @@ def test_learning_rates_are_swept_through_the_optimiser_state(tmp_path) -> None:
     assert float(state.critic_opt_state.hyperparams["learning_rate"]) == pytest.approx(2e-3)
     out = str(tmp_path / "lr")
     experiment.run(
-        TINY, "td3", 1, out, progress=False, make_plots=False, sweep={"critic_lr": [1e-3, 1e-2]}
+        experiment.prepare(TINY, "td3", 1, out, sweep={"critic_lr": [1e-3, 1e-2]}),
+        progress=False,
+        make_plots=False,
     )
     rows = experiment.read_metrics(os.path.join(out, "metrics.csv"))
     by_lr = {r["critic_lr"]: r["critic_loss"] for r in rows if r["step"] == 700}
@@ -230,10 +230,9 @@ def test_learning_rates_are_swept_through_the_optimiser_state(tmp_path) -> None:
 
 def test_td3_beside_a_lambda_sweep_is_trained_once(tmp_path) -> None:
     out = str(tmp_path / "once")
-    result = experiment.run(
-        TINY, "td3,std3_s_lin", 1, out, progress=False, make_plots=False,
-        sweep={"lin_max_weight": [0.1, 0.8]},
-    )  # fmt: skip
+    sweep = {"lin_max_weight": [0.1, 0.8]}
+    prepared = experiment.prepare(TINY, "td3,std3_s_lin", 1, out, sweep=sweep)
+    result = experiment.run(prepared, progress=False, make_plots=False)
     assert list(result["variants"]) == [
         "td3", "std3_s_lin[lin_max_weight=0.1]", "std3_s_lin[lin_max_weight=0.8]"
     ]  # fmt: skip

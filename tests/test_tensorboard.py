@@ -40,7 +40,10 @@ def _scalars(directory: str) -> dict[tuple[str, int], float]:
 def test_every_run_gets_its_scalars_at_each_evaluation(tmp_path):
     out, board = str(tmp_path / "run"), str(tmp_path / "board")
     experiment.run(
-        TINY, "td3,std3_c_fix", 2, out, progress=False, make_plots=False, tensorboard=board
+        experiment.prepare(TINY, "td3,std3_c_fix", 2, out),
+        progress=False,
+        make_plots=False,
+        tensorboard=board,
     )
     rows = experiment.read_metrics(os.path.join(out, "metrics.csv"))
     assert sorted(os.listdir(board)) == ["std3_c_fix", "td3"]

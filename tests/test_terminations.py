@@ -23,7 +23,9 @@ def test_counts_per_run_from_the_latest_checkpoint(tmp_path):
         critic_hidden=(8,),
     )
     out = str(tmp_path / "run")
-    experiment.run(config, "td3,std3_c_fix", 2, out, progress=False, make_plots=False)
+    experiment.run(
+        experiment.prepare(config, "td3,std3_c_fix", 2, out), progress=False, make_plots=False
+    )
     report = terminations.terminations(out)
     assert report["checkpoint"] == 2  # the second chunk's
     runs = [(r["label"], r["seed"]) for r in report["runs"]]
@@ -51,7 +53,7 @@ def test_known_counts_on_an_env_that_terminates_every_third_step(tmp_path):
         normalize_reward=False,
     )
     out = str(tmp_path / "run")
-    experiment.run(config, "td3", 1, out, progress=False, make_plots=False)
+    experiment.run(experiment.prepare(config, "td3", 1, out), progress=False, make_plots=False)
     (row,) = terminations.terminations(out)["runs"]
     # Episodes of 3 steps: the 20 warm-up steps hold 6 ends, all 40 steps 13.
     assert (row["in_warmup"], row["terminations"], row["stored"]) == (6, 13, 40)

@@ -144,7 +144,9 @@ def test_make_train_fn_equals_the_host_loop(tmp_path):
     different XLA program from the host loop's sharded, chunked one, so the last bits of
     the returns may differ (measured: ≤ 3e-7 relative)."""
     out = str(tmp_path / "loop")
-    experiment.run(TINY, "std3_c_adapt", 2, out, progress=False, make_plots=False)
+    experiment.run(
+        experiment.prepare(TINY, "std3_c_adapt", 2, out), progress=False, make_plots=False
+    )
     rows = experiment.read_metrics(os.path.join(out, "metrics.csv"))
     train = jax.jit(jax.vmap(make_train_fn(TINY)))
     hparams = stack([make_hyperparams(TINY, "std3_c_adapt")] * 2)
@@ -167,14 +169,9 @@ def test_make_train_fn_equals_the_host_loop(tmp_path):
 def _run(tmp_path, name, variants, seeds, config=TINY, exact=False, first_seed=0):
     out = os.path.join(tmp_path, name)
     experiment.run(
-        config,
-        variants,
-        seeds,
-        out,
+        experiment.prepare(config, variants, seeds, out, exact=exact, first_seed=first_seed),
         progress=False,
         make_plots=False,
-        exact=exact,
-        first_seed=first_seed,
     )
     return out, experiment.read_metrics(os.path.join(out, "metrics.csv"))
 
@@ -205,7 +202,7 @@ def test_run_alone_and_an_added_seed_equal_their_runs_in_a_vmapped_set(tmp_path)
 
 def test_outputs_and_policy(tmp_path):
     out = os.path.join(tmp_path, "full")
-    result = experiment.run(TINY, "td3,std3_c_fix", 1, out, progress=False)
+    result = experiment.run(experiment.prepare(TINY, "td3,std3_c_fix", 1, out), progress=False)
     for name in (
         "config.json",
         "metrics.csv",
@@ -237,9 +234,14 @@ def test_outputs_and_policy(tmp_path):
 def test_resume_continues_from_checkpoint(tmp_path):
     out = os.path.join(tmp_path, "resume")
     _, full = _run(tmp_path, "uninterrupted", "std3_c_lin", 1)
-    experiment.run(TINY, "std3_c_lin", 1, out, progress=False, make_plots=False, max_chunks=1)
+    experiment.run(
+        experiment.prepare(TINY, "std3_c_lin", 1, out),
+        progress=False,
+        make_plots=False,
+        max_chunks=1,
+    )
     assert len(experiment.read_metrics(os.path.join(out, "metrics.csv"))) == 1
-    experiment.run(resume=True, out_dir=out, progress=False, make_plots=False)
+    experiment.run(experiment.prepare_resume(out), progress=False, make_plots=False)
     resumed = experiment.read_metrics(os.path.join(out, "metrics.csv"))
     assert [r["step"] for r in resumed] == [600, 700]
     assert resumed == full  # resuming reproduces the uninterrupted run bit for bit
@@ -250,7 +252,7 @@ def test_extending_a_finished_run_equals_training_to_the_new_total(tmp_path):
     variants = "td3,std3_s_fix,std3_c_adapt"
     _, straight = _run(tmp_path, "straight", variants, 1, TINY.replace(total_steps=900))
     out, _ = _run(tmp_path, "extended", variants, 1)
-    experiment.run(resume=True, out_dir=out, total_steps=900, progress=False, make_plots=False)
+    experiment.run(experiment.prepare_resume(out, 900), progress=False, make_plots=False)
     extended = experiment.read_metrics(os.path.join(out, "metrics.csv"))
     assert [r["step"] for r in extended if r["variant"] == "td3"] == [600, 700, 800, 900]
     assert extended == straight
