@@ -26,7 +26,7 @@ _EXPORTS = {
     "make_train": "std3_jax.trainer",
     "make_train_fn": "std3_jax.trainer",
 }
-_MODULES = ("roughness", "runtime", "schedules")
+_MODULES = ("roughness", "runtime", "schedules", "smoothing")
 
 __all__ = sorted([*_EXPORTS, *_MODULES])
 

@@ -10,7 +10,7 @@ import jax
 import jax.numpy as jnp
 from flax import linen as nn
 
-from std3_jax import roughness
+from std3_jax import smoothing
 from std3_jax.buffer import Transition
 from std3_jax.variants import REGULARIZER_CONTRASTIVE, REGULARIZER_SUPERVISED, HyperParams
 
@@ -48,7 +48,6 @@ def make_losses(
         plain TD3 actor loss (no extra forward pass).
       use_spatial: compute the CAPS spatial term.
     """
-    rho = jax.vmap(roughness.immediate_roughness, in_axes=(0, 0, None))
 
     def critic_loss(
         critic_params: Params,
@@ -82,27 +81,30 @@ def make_losses(
 
         R_smooth = E[ρ(a_t, μ(s_{t+1}))] (supervised) or E[ρ(μ(s_t), μ(s_{t+1}))]
         (contrastive), selected by the traced `hp.regularizer`; μ(s_t) is shared with L_μ.
+        The terms are `std3_jax.smoothing`'s.
         """
-        batch_size = batch.obs.shape[0]
         if use_smoothing:
-            both = actor.apply(actor_params, jnp.concatenate([batch.obs, batch.next_obs]))
-            action, next_action = both[:batch_size], both[batch_size:]
+            action, next_action = smoothing.actions_at(
+                actor.apply, actor_params, batch.obs, batch.next_obs
+            )
         else:
             action = actor.apply(actor_params, batch.obs)
         q_value = jnp.mean(critic.apply(critic_params, batch.obs, action, method="q1"))
         loss = -q_value
         penalty = jnp.float32(0.0)
         if use_smoothing:
-            supervised = jnp.mean(rho(batch.action, next_action, roughness_weights))
-            contrastive = jnp.mean(rho(action, next_action, roughness_weights))
+            supervised = smoothing.supervised(batch.action, next_action, roughness_weights)
+            contrastive = smoothing.contrastive(action, next_action, roughness_weights)
             is_supervised = (hp.regularizer == REGULARIZER_SUPERVISED).astype(jnp.float32)
             is_contrastive = (hp.regularizer == REGULARIZER_CONTRASTIVE).astype(jnp.float32)
             penalty = is_supervised * supervised + is_contrastive * contrastive
             loss = loss + smoothing_weight * penalty
         spatial = jnp.float32(0.0)
         if use_spatial:
-            perturbed = batch.obs + hp.spatial_sigma * jax.random.normal(key, batch.obs.shape)
-            spatial = jnp.mean(rho(action, actor.apply(actor_params, perturbed), roughness_weights))
+            spatial = smoothing.spatial(
+                actor.apply, actor_params, batch.obs, action, key, hp.spatial_sigma,
+                roughness_weights,
+            )  # fmt: skip
             loss = loss + hp.spatial_weight * spatial
         return loss, ActorLossInfo(q_value, penalty, spatial)
 
