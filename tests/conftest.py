@@ -1,11 +1,13 @@
-"""Shared test setup: a persistent compilation cache for the session, two host devices and
-the CLI's XLA:CPU options.
+"""Shared test setup: a persistent compilation cache for the session and the processes it
+starts, two host devices, the CLI's XLA:CPU options, and the CLI run several files open.
 
-Most tests compile the same small programs; with the cache each compiles once.
+Most tests compile the same small programs (tests/_suite.py's `TINY`); with the cache each
+compiles once.
 """
 
 import os
-import tempfile
+import subprocess
+import sys
 
 # The suite runs on two pytest-xdist workers: on a GPU machine neither may take 75 % of its
 # memory up front.
@@ -21,14 +23,24 @@ from std3_jax import runtime  # noqa: E402
 # (a borderline learning check among them) would depend on which tests shared its worker.
 runtime.use_xla_cpu_flags()
 
-jax.config.update(
-    "jax_compilation_cache_dir",
-    os.environ.get("STD3_TEST_CACHE", os.path.join(tempfile.gettempdir(), "std3_jax_test_cache")),
+from _suite import (  # noqa: E402
+    COMPILE_CACHE,
+    TINY_FLAGS,
+    XDG_CACHE,
+    child_env,
+    link_xdg_cache,
+    once_per_session,
 )
+
+jax.config.update("jax_compilation_cache_dir", COMPILE_CACHE)
 jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
 jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
 # Two host devices, as the CLI uses on a 2-core machine: experiment tests run sharded.
 jax.config.update("jax_num_cpu_devices", 2)
+# Every process the suite starts inherits XDG_CACHE_HOME (`subprocess_env` keeps it): the CLIs
+# there, and `train.main` / `evaluate.main` here, compile into the same cache as this process.
+link_xdg_cache()
+os.environ["XDG_CACHE_HOME"] = XDG_CACHE
 
 _CACHE_OPTIONS = ("jax_compilation_cache_dir", "jax_persistent_cache_min_compile_time_secs")
 
@@ -46,3 +58,27 @@ def _keep_the_suite_cache_options():
         os.environ.pop("XLA_FLAGS", None)
     else:
         os.environ["XLA_FLAGS"] = xla_flags
+
+
+@pytest.fixture(scope="session")
+def cli_run(tmp_path_factory) -> str:
+    """A run trained by the CLI in a fresh process on 2 host devices (4 runs on a sharded run
+    axis: `TINY_FLAGS`, td3 and std3_c_adapt × 2 seeds), once a session, for every file that
+    opens, evaluates, resumes or extends one (tests/test_cli_process.py, test_cli_jobs.py,
+    test_evaluate.py). Read it in place; copy it before changing anything."""
+
+    def build(out: str) -> None:
+        result = subprocess.run(
+            [sys.executable, "-m", "std3_jax.train", *TINY_FLAGS, "--variant", "td3,std3_c_adapt",
+             "--seeds", "2", "--out", out],
+            capture_output=True,
+            text=True,
+            env=child_env(devices=2),
+            timeout=600,
+        )  # fmt: skip
+        assert result.returncode == 0, result.stderr
+        assert "std3_c_adapt" in result.stdout  # the summary table
+        with open(os.path.join(out, "run.log")) as f:  # what the other-count tests open
+            assert "2 of 2 devices (cpu:0, cpu:1), 4 runs on the run axis" in f.read()
+
+    return once_per_session(tmp_path_factory, "cli_run", build)
