@@ -1,11 +1,12 @@
 """The command line: every bad input gets a one-line error naming the field, with its own
 exit code, before anything compiles or is written. (Fresh-process behaviour: signals,
-other device counts, resumes, is in test_cli_process.py.)"""
+other device counts, resumes, is in test_cli_process.py and test_cli_jobs.py.)"""
 
 import json
 import os
 
 import pytest
+from _suite import TINY, TINY_FLAGS, cli_flags
 
 from std3_jax import experiment, train
 from std3_jax.config import TrainConfig, parse_override
@@ -286,6 +287,16 @@ def test_the_flags_of_a_new_run_reach_its_config():
     _, variants, seeds, first_seed, _ = train.resolve(train.build_parser().parse_args([]))
     assert ([v.name for v in variants], seeds, first_seed) == (["td3", "std3_c_lin"], 3, 0)
     assert variants == (VARIANTS["td3"], VARIANTS["std3_c_lin"])  # objects, to the spec
+
+
+def test_the_suites_tiny_flags_train_its_tiny_config():
+    """tests/_suite.py: the CLI tests' flags give the in-process tests' `TINY` (the CLI
+    compiles plain TD3 for td3 alone), so both train the same programs."""
+    for variants, smoothing in (("td3,std3_c_adapt", True), ("td3", False)):
+        args = train.build_parser().parse_args([*TINY_FLAGS, "--variant", variants])
+        assert train.resolve(args)[0] == TINY.replace(use_smoothing=smoothing)
+    args = train.build_parser().parse_args(cli_flags(episode_length=40, total_steps=900))
+    assert train.resolve(args)[0] == TINY.replace(episode_length=40, total_steps=900)
 
 
 def test_help_lists_every_env_and_variant_and_the_defaults(capsys):

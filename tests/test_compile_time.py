@@ -3,15 +3,9 @@
 import sys
 
 import pytest
+from _suite import TINY
 
 from benchmarks import compile_time
-from std3_jax.config import TrainConfig
-
-TINY = TrainConfig(
-    total_steps=400, warmup_steps=100, eval_every=100, batch_size=8, buffer_size=400,
-    actor_hidden=(8,), critic_hidden=(8,), eval_episodes=2, episode_length=20,
-    normalize_obs=False, normalize_reward=False, use_smoothing=False,
-)  # fmt: skip
 
 
 def test_each_program_is_compiled_and_counted():

@@ -8,23 +8,12 @@ import sys
 import time
 
 import pytest
+from _suite import TINY
 
 from std3_jax import experiment, runlock
-from std3_jax.config import TrainConfig
 from std3_jax.errors import RunDirError
 from std3_jax.runlock import RunLock
 
-TINY = TrainConfig(
-    env="pendulum",
-    total_steps=700,
-    warmup_steps=500,
-    eval_every=100,
-    eval_episodes=1,
-    batch_size=16,
-    buffer_size=1000,
-    actor_hidden=(16,),
-    critic_hidden=(16,),
-)
 # Holds DIR's lock in another process until its stdin closes (or it is killed).
 HOLDER = """
 import sys
@@ -114,9 +103,11 @@ def test_resume_and_overwrite_of_a_run_being_trained_are_refused_and_change_noth
         holder.wait()
 
 
+@pytest.mark.e2e
 def test_two_cli_writers_the_second_is_refused_and_the_first_finishes(tmp_path):
     """--resume and --out --overwrite while the CLI trains DIR: both exit 3 with one line;
-    the first run finishes with one row per (step, variant, seed)."""
+    the first run finishes with one row per (step, variant, seed). The first compiles cold
+    (its own empty cache, not the suite's): it must still be training when the others come."""
     env = {**os.environ, "XDG_CACHE_HOME": str(tmp_path / "cache"), "JAX_NUM_CPU_DEVICES": "2"}
     out = str(tmp_path / "run")
     tiny = ["--set", "warmup_steps=500", "--set", "eval_episodes=1", "--set", "batch_size=16",

@@ -2,6 +2,7 @@
 devices; `exact` pads to ≥ 2 runs per device on every device. The XLA:CPU flags the CLI
 compiles with."""
 
+import functools
 import json
 import os
 import subprocess
@@ -9,17 +10,11 @@ import sys
 
 import jax
 import pytest
+from _suite import COMPILE_CACHE, REPO, TINY
 
 from benchmarks._common import subprocess_env
 from std3_jax import experiment, runtime
-from std3_jax.config import TrainConfig
 from std3_jax.rundir import RunDir
-
-REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-TINY = TrainConfig(
-    total_steps=700, warmup_steps=500, eval_every=100, eval_episodes=1, batch_size=16,
-    buffer_size=700, actor_hidden=(8,), critic_hidden=(8,),
-)  # fmt: skip
 
 
 @pytest.mark.parametrize(
@@ -167,8 +162,11 @@ print(json.dumps({"copies": copies, "state": digest, "ynnpack": ynnpack}))
 """
 
 
+@functools.cache  # the CLI's flags' chunk serves both tests below: run once
 def _chunk_in_fresh_process(xla_flags: str | None) -> dict:
-    env = subprocess_env(PYTHONPATH=REPO)
+    """The script's figures from a fresh process, compiled into the suite's cache (whose key
+    holds XLA_FLAGS: each flag set is its own program)."""
+    env = subprocess_env(PYTHONPATH=REPO, JAX_COMPILATION_CACHE_DIR=COMPILE_CACHE)
     if xla_flags is not None:
         env["XLA_FLAGS"] = xla_flags
     result = subprocess.run(
@@ -178,6 +176,7 @@ def _chunk_in_fresh_process(xla_flags: str | None) -> dict:
     return json.loads(result.stdout.strip().splitlines()[-1])
 
 
+@pytest.mark.e2e
 def test_region_analysis_removes_the_per_step_buffer_copies_and_changes_no_bit():
     """XLA's default copy insertion copies replay-buffer fields inside the training loop
     (the gathers of a step read them, its insert writes them in place); with the CLI's
@@ -189,6 +188,7 @@ def test_region_analysis_removes_the_per_step_buffer_copies_and_changes_no_bit()
     assert ours["state"] == default["state"]
 
 
+@pytest.mark.e2e
 def test_the_dots_run_on_xla_s_own_kernels_unless_the_user_asks_for_ynnpack():
     """The CLI's flags leave every dot of the training chunk to XLA:CPU's Eigen kernels;
     a user's `XLA_FLAGS` naming YNNPACK's dots stands, and rounds differently."""

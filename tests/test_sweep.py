@@ -8,24 +8,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from _suite import TINY, TINY_FLAGS
 
 from std3_jax import experiment, summary
 from std3_jax import sweep as sweep_lib
-from std3_jax.config import TrainConfig
 from std3_jax.errors import ConfigError
 from std3_jax.policy import load_policy
 
-TINY = TrainConfig(
-    env="pendulum",
-    total_steps=700,
-    warmup_steps=500,
-    eval_every=100,
-    eval_episodes=2,
-    batch_size=32,
-    buffer_size=1000,
-    actor_hidden=(32, 32),
-    critic_hidden=(32, 32),
-)
 GRID = {"lin_max_weight": [0.1, 0.8], "f_p1": [0.3, 0.6]}
 
 
@@ -190,10 +179,8 @@ def test_cli_sweep_and_resume(tmp_path) -> None:
     from std3_jax import train
 
     out = str(tmp_path / "cli")
-    argv = ["--variant", "td3", "--seeds", "1", "--total-steps", "700", "--eval-every", "100",
-            "--set", "warmup_steps=500", "--set", "batch_size=32", "--set", "buffer_size=1000",
-            "--set", "actor_hidden=32,32", "--set", "critic_hidden=32,32",
-            "--sweep", "tau=0.005,0.01", "--out", out, "--no-progress"]  # fmt: skip
+    argv = [*TINY_FLAGS, "--variant", "td3", "--seeds", "1", "--sweep", "tau=0.005,0.01"]
+    argv += ["--out", out]
     assert train.main(argv) == 0
     with open(os.path.join(out, "config.json")) as f:
         meta = json.load(f)

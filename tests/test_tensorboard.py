@@ -6,15 +6,10 @@ import os
 import struct
 
 import pytest
+from _suite import TINY
 
 from std3_jax import experiment
-from std3_jax.config import TrainConfig
 from std3_jax.host_loop import TENSORBOARD_SCALARS
-
-TINY = TrainConfig(
-    total_steps=700, warmup_steps=500, eval_every=100, eval_episodes=1, batch_size=16,
-    buffer_size=700, actor_hidden=(8,), critic_hidden=(8,),
-)  # fmt: skip
 
 
 def _scalars(directory: str) -> dict[tuple[str, int], float]:

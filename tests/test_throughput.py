@@ -4,14 +4,9 @@ import json
 import sys
 
 import pytest
+from _suite import TINY
 
 from benchmarks import throughput
-from std3_jax.config import TrainConfig
-
-TINY = TrainConfig(
-    total_steps=400, warmup_steps=100, eval_every=100, batch_size=8, buffer_size=400,
-    actor_hidden=(8,), critic_hidden=(8,),
-)  # fmt: skip
 
 
 def test_interleaved_rounds_pair_each_variant_with_td3():

@@ -10,25 +10,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from _suite import TINY
 
 from std3_jax import experiment, load_policy, schedules, trainer
-from std3_jax.config import TrainConfig
 from std3_jax.errors import ConfigError
 from std3_jax.rundir import RunDir
 from std3_jax.trainer import make_train, make_train_fn
 from std3_jax.variants import SCHEDULE_ADAPTIVE, VARIANTS, make_hyperparams, stack
-
-TINY = TrainConfig(
-    env="pendulum",
-    total_steps=700,
-    warmup_steps=500,
-    eval_every=100,
-    eval_episodes=2,
-    batch_size=32,
-    buffer_size=1000,
-    actor_hidden=(32, 32),
-    critic_hidden=(32, 32),
-)
 
 
 def _leaves(tree, i):
