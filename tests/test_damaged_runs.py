@@ -10,6 +10,7 @@ import sys
 
 import numpy as np
 import pytest
+from _suite import TINY_FLAGS, XDG_CACHE
 
 from benchmarks._common import subprocess_env
 from std3_jax import train
@@ -19,11 +20,7 @@ from std3_jax.rundir import RunDir
 
 RUNDIR = 3
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-TINY = [
-    "--total-steps", "700", "--eval-every", "100", "--set", "warmup_steps=500",
-    "--set", "eval_episodes=2", "--set", "batch_size=32", "--set", "buffer_size=1000",
-    "--set", "actor_hidden=32,32", "--set", "critic_hidden=32,32", "--no-progress",
-]  # fmt: skip
+TINY = TINY_FLAGS
 HEADER = ["step", "variant", "seed", "eval_return"]
 RUNS = [("td3", 0), ("td3", 1)]
 
@@ -192,6 +189,7 @@ def _garble(path: str) -> None:
                 f.write(os.urandom(size))
 
 
+@pytest.mark.e2e
 def test_a_garbage_newest_checkpoint_is_set_aside_in_one_line(run, finished):
     """In a fresh process, as a user meets it: orbax's abandoned reads would print tens of
     "Event loop is closed" tracebacks after the warning (only the state's array files)."""
@@ -205,7 +203,7 @@ def test_a_garbage_newest_checkpoint_is_set_aside_in_one_line(run, finished):
         [sys.executable, "-m", "std3_jax.train", "--resume", run, "--no-progress"],
         capture_output=True,
         text=True,
-        env=subprocess_env(PYTHONPATH=REPO),
+        env=subprocess_env(PYTHONPATH=REPO, XDG_CACHE_HOME=XDG_CACHE),
         timeout=600,
     )
     assert result.returncode == 0, result.stderr
@@ -251,10 +249,12 @@ def _cli_with_file_limit(args: list[str], kib: int | None, cache: str):
 
 
 @pytest.fixture(scope="module")
-def cache(tmp_path_factory) -> str:
-    return str(tmp_path_factory.mktemp("xdg_cache"))
+def cache() -> str:
+    """The suite's compile cache (its programs compiled once, by whichever test came first)."""
+    return XDG_CACHE
 
 
+@pytest.mark.e2e
 def test_a_full_disk_at_the_first_write_leaves_an_empty_directory(tmp_path, cache):
     out = str(tmp_path / "run")
     result = _cli_with_file_limit([*TINY, "--variant", "td3", "--out", out], 1, cache)
@@ -266,9 +266,11 @@ def test_a_full_disk_at_the_first_write_leaves_an_empty_directory(tmp_path, cach
     assert RunDir(out).contents() == []  # no config.json.tmp-* left: the same command works
 
 
+@pytest.mark.e2e
 def test_a_full_disk_at_a_checkpoint_keeps_the_run_resumable(tmp_path, cache):
+    """The runs and flags of conftest.py's `cli_run`: its training program, compiled once."""
     out = str(tmp_path / "run")
-    args = [*TINY, "--variant", "td3", "--seeds", "2", "--out", out]
+    args = [*TINY, "--variant", "td3,std3_c_adapt", "--seeds", "2", "--out", out]
     result = _cli_with_file_limit(args, 40, cache)  # a checkpoint's array file is larger
     assert result.returncode == 4, result.stderr
     assert "Traceback" not in result.stderr
@@ -276,7 +278,7 @@ def test_a_full_disk_at_a_checkpoint_keeps_the_run_resumable(tmp_path, cache):
     result = _cli_with_file_limit(["--resume", out, "--no-progress"], None, cache)
     assert result.returncode == 0, result.stderr
     steps = [line.split(",")[0] for line in _lines(out)[1:]]
-    assert steps == ["600", "600", "700", "700"]
+    assert steps == ["600"] * 4 + ["700"] * 4  # every (variant, seed) once per step
 
 
 def test_a_temporary_file_of_a_killed_writer_is_not_a_foreign_file(run, tmp_path, capsys):
