@@ -96,6 +96,7 @@ def test_highway_throughput_parses_its_lists_without_jax():
     assert out.stdout.split() == ["[1,", "64]", "False"]
 
 
+@pytest.mark.e2e
 def test_gpu_sh_stops_before_it_measures_where_jax_sees_no_gpu(tmp_path):
     """On a CPU-only jax, benchmarks/gpu.sh says what to install and writes nothing, rather
     than spending hours on CPU numbers filed as a GPU's."""

@@ -164,6 +164,7 @@ def _stopped_after_one_chunk_and_resumed(config: TrainConfig, out: str) -> list[
     return rows
 
 
+@pytest.mark.e2e
 def test_mjx_env_run_checkpoints_and_resumes(tmp_path):
     """The swing-up's default MJX backend has a zero-size leaf in its state; a run on it
     must checkpoint each chunk and resume from there (bit-exact resume is tested on

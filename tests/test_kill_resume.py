@@ -45,6 +45,7 @@ def _metrics(run: str) -> list[str]:
 
 
 @pytest.mark.slow
+@pytest.mark.e2e
 def test_kill_9_at_random_moments_then_resume_gives_the_uninterrupted_rows(tmp_path):
     cache = str(tmp_path / "cache")
     reference = str(tmp_path / "reference")

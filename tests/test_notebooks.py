@@ -12,6 +12,7 @@ import os
 import nbclient  # the dev extra installs both: a missing one fails rather than skips
 import nbformat
 import pytest
+from _suite import COMPILE_CACHE
 
 NOTEBOOKS = os.path.join(os.path.dirname(__file__), "..", "notebooks")
 SMALL_BUDGETS = {
@@ -56,6 +57,7 @@ def test_notebook_is_committed_without_outputs(name):
             assert cell.outputs == [] and cell.execution_count is None, "strip the outputs"
 
 
+@pytest.mark.e2e
 @pytest.mark.parametrize("name", sorted(SMALL_BUDGETS))
 def test_notebook_runs_top_to_bottom(name, tmp_path):
     book = read(name)
@@ -64,11 +66,12 @@ def test_notebook_runs_top_to_bottom(name, tmp_path):
     injected.metadata["tags"] = ["injected-parameters"]
     book.cells.insert(index + 1, injected)
     # The kernel is a fresh process (no device count forced, matplotlib's inline backend),
-    # working in tmp_path: the notebook's relative run directory lands there.
+    # working in tmp_path: the notebook's relative run directory lands there. It compiles
+    # into the suite's cache (a notebook sets none of its own).
     client = nbclient.NotebookClient(
         book, timeout=600, kernel_name="python3", resources={"metadata": {"path": str(tmp_path)}}
     )
-    client.execute()
+    client.execute(env={**os.environ, "JAX_COMPILATION_CACHE_DIR": COMPILE_CACHE})
     assert (tmp_path / "runs").is_dir()
     images = [
         out

@@ -24,6 +24,7 @@ TINY = [
 ]  # fmt: skip
 
 
+@pytest.mark.e2e
 def test_tiny_highway_run_writes_both_figures_from_raw_data(tmp_path):
     work, results = str(tmp_path / "work"), str(tmp_path / "results")
     pieces = ["overtaking", "driving_penalty"]  # Fig. 2's, and a swept piece of Fig. 6

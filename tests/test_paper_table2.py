@@ -111,6 +111,7 @@ TINY = [
 ]  # fmt: skip
 
 
+@pytest.mark.e2e
 def test_tiny_paper_scale_run_writes_the_table_from_raw_metrics(tmp_path, monkeypatch):
     monkeypatch.setitem(
         t2.SCALES["paper"],
@@ -226,6 +227,7 @@ def test_exponential_smoothing_known_values():
     np.testing.assert_allclose(out, [[0.0, 1.0, 1.9]])
 
 
+@pytest.mark.e2e
 def test_a_rerun_replaces_its_variants_rows_and_band_in_the_table(tmp_path, monkeypatch):
     rerun = t2.Rerun(
         "adaptive",
@@ -360,6 +362,7 @@ def test_with_seeds_given_seed_blocks_are_left_out(monkeypatch):
                        "--groups", "more_group1"])  # fmt: skip
 
 
+@pytest.mark.e2e
 def test_a_seed_block_pools_into_the_table_once_it_holds_every_variant(tmp_path, monkeypatch):
     monkeypatch.setitem(t2.SCALES["paper"], "pendulum", _block_plan())
     work, results = str(tmp_path / "work"), str(tmp_path / "results")
@@ -492,6 +495,7 @@ def test_a_locomotion_row_trains_only_after_its_budget_is_measured(tmp_path, cap
         t2.EnvPlan("hopper", "paper", 3, {"total_steps": 1}, budget=t2.Budget(floor=1.0))
 
 
+@pytest.mark.e2e
 def test_a_budget_piece_trains_td3_to_the_largest_candidate_and_reports(tmp_path, monkeypatch):
     plan = t2.EnvPlan(
         "pendulum", "paper", seeds=2, budget=t2.Budget(floor=-5000.0, candidates=(300, 400))
@@ -523,6 +527,7 @@ def test_a_measured_budget_gives_the_row_its_steps_and_its_calibrated_band():
         t2.Budget(floor=1.0, chosen=200_000)
 
 
+@pytest.mark.e2e
 def test_a_row_with_td3_from_its_budget_piece_takes_td3s_first_steps_from_it(tmp_path, monkeypatch):
     budget = t2.Budget(floor=-5000.0, candidates=(300, 400), chosen=300, td3_roughness=0.1)
     plan = t2.EnvPlan(

@@ -1,14 +1,18 @@
 """The README's Python API snippet runs as written in a fresh process (on a tiny budget
-and a run directory trained here)."""
+and a run directory trained here), and so does every other Python block of the docs; every
+relative link and named file of the docs exists."""
 
 import os
 import re
+import shutil
 import subprocess
 import sys
 
+import pytest
+from _suite import COMPILE_CACHE, TINY, TINY_BUDGET
+
 from benchmarks._common import subprocess_env
 from std3_jax import experiment
-from std3_jax.config import TrainConfig
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 BUDGET = "total_steps=15_000, warmup_steps=5_000, eval_every=1_000"
@@ -21,25 +25,31 @@ def _python_api_snippet() -> str:
     return re.search(r"```python\n(.*?)```", section, re.S).group(1)
 
 
-def test_readme_python_api_snippet_runs(tmp_path):
+# The snippets' processes compile into the suite's cache (they set none of their own).
+SNIPPET_ENV = dict(PYTHONPATH=REPO, JAX_COMPILATION_CACHE_DIR=COMPILE_CACHE)
+
+
+@pytest.fixture(scope="module")
+def pendulum_run(tmp_path_factory) -> str:
+    """The run directory the snippets open ("runs/pendulum"), at the suite's tiny budget."""
+    run = str(tmp_path_factory.mktemp("readme") / "pendulum")
+    experiment.run(
+        experiment.prepare(TINY, "td3,std3_c_lin", 1, run), progress=False, make_plots=False
+    )
+    return run
+
+
+@pytest.mark.e2e
+def test_readme_python_api_snippet_runs(pendulum_run):
     snippet = _python_api_snippet()
     assert BUDGET in snippet and '"runs/pendulum"' in snippet  # what is replaced below
-    run = str(tmp_path / "pendulum")
-    tiny = dict(batch_size=16, buffer_size=600, actor_hidden=(8,), critic_hidden=(8,))
-    config = TrainConfig(total_steps=600, warmup_steps=500, eval_every=100, **tiny)
-    experiment.run(
-        experiment.prepare(config, "td3,std3_c_lin", 1, run), progress=False, make_plots=False
-    )
-    code = snippet.replace(
-        BUDGET,
-        "total_steps=600, warmup_steps=500, eval_every=100, eval_episodes=1, batch_size=16,"
-        " buffer_size=600, actor_hidden=(8,), critic_hidden=(8,)",
-    ).replace('"runs/pendulum"', repr(run))
+    tiny = ", ".join(f"{key}={value!r}" for key, value in TINY_BUDGET.items())
+    code = snippet.replace(BUDGET, tiny).replace('"runs/pendulum"', repr(pendulum_run))
     result = subprocess.run(
         [sys.executable, "-c", code],
         capture_output=True,
         text=True,
-        env=subprocess_env(PYTHONPATH=REPO),
+        env=subprocess_env(**SNIPPET_ENV),
         timeout=600,
     )
     assert result.returncode == 0, result.stderr
@@ -60,19 +70,15 @@ def _python_blocks() -> list[str]:
     return blocks
 
 
-def test_every_other_readme_python_block_runs_as_written(tmp_path):
+@pytest.mark.e2e
+def test_every_other_readme_python_block_runs_as_written(pendulum_run, tmp_path):
     """Each block of README.md and docs/ in a fresh process in an empty directory (the files
     it writes land there); the highway batch of 1024 envs is cut to 8 to keep it fast."""
     api = _python_api_snippet()
     blocks = [b for b in _python_blocks() if b != api]
     assert len(blocks) >= 3, "the gymnasium and highway blocks"
-    # The run directory the gymnasium block opens, at a tiny budget.
-    tiny = dict(batch_size=16, buffer_size=600, actor_hidden=(8,), critic_hidden=(8,))
-    config = TrainConfig(total_steps=600, warmup_steps=500, eval_every=100, **tiny)
-    run = str(tmp_path / "runs" / "pendulum")
-    experiment.run(
-        experiment.prepare(config, "td3,std3_c_lin", 1, run), progress=False, make_plots=False
-    )
+    # The run directory the gymnasium block opens.
+    shutil.copytree(pendulum_run, tmp_path / "runs" / "pendulum")
     outputs = []
     for block in blocks:
         code = block.replace("1024", "8")
@@ -81,7 +87,7 @@ def test_every_other_readme_python_block_runs_as_written(tmp_path):
             capture_output=True,
             text=True,
             cwd=tmp_path,
-            env=subprocess_env(PYTHONPATH=REPO, MPLBACKEND="Agg"),
+            env=subprocess_env(**SNIPPET_ENV, MPLBACKEND="Agg"),
             timeout=600,
         )
         assert result.returncode == 0, f"{block}\n{result.stderr[-3000:]}"

@@ -7,7 +7,11 @@ import json
 import subprocess
 import sys
 
+import pytest
+
 from benchmarks import _common
+
+pytestmark = pytest.mark.e2e
 
 # What `python -m std3_jax.train` imports before it trains: the CLI module itself is light
 # (the package loads its names lazily), its `main` imports the trainer and its libraries.
