@@ -22,6 +22,7 @@ SMALL_BUDGETS = {
     "04_sweeps.ipynb": (
         "TOTAL_STEPS, WARMUP_STEPS, EVAL_EVERY, SEEDS = 2_000, 500, 500, 1\nWEIGHTS = [0.1, 10.0]"
     ),
+    "05_your_agent.ipynb": "TOTAL_STEPS, WARMUP_STEPS = 1_000, 500",
 }
 
 
@@ -31,6 +32,7 @@ FIGURES = {
     "02_schedules.ipynb": 3,
     "03_highway.ipynb": 2,
     "04_sweeps.ipynb": 1,
+    "05_your_agent.ipynb": 1,
 }
 
 
@@ -72,7 +74,8 @@ def test_notebook_runs_top_to_bottom(name, tmp_path):
         book, timeout=600, kernel_name="python3", resources={"metadata": {"path": str(tmp_path)}}
     )
     client.execute(env={**os.environ, "JAX_COMPILATION_CACHE_DIR": COMPILE_CACHE})
-    assert (tmp_path / "runs").is_dir()
+    if any("RUN_DIR" in c.source for c in book.cells):  # 05 trains its own agent: no run dir
+        assert (tmp_path / "runs").is_dir()
     images = [
         out
         for cell in book.cells
