@@ -270,8 +270,12 @@ _ONE_EACH = tuple((v,) for v in ALL_VARIANTS if v != "td3")
 LOCOMOTION_FLOORS = {"hopper": 1000.0, "walker2d": 800.0, "ant": 800.0}
 # The budget pieces' outcomes (results/cpu/budget/ENV/budget.json): the chosen steps and
 # TD3's pooled late ρ̃ there. Hopper's median seed reaches 919 at 200 000 steps and 880 at
-# 300 000, under its floor of 1 000 at both, so its row trains at the larger candidate.
-LOCOMOTION_BUDGETS: dict[str, tuple[int, float]] = {"hopper": (300_000, 0.4306792060534159)}
+# 300 000, under its floor of 1 000 at both, so its row trains at the larger candidate;
+# walker2d's reaches 708 at 200 000 (under 800) and 1 724 at 300 000.
+LOCOMOTION_BUDGETS: dict[str, tuple[int, float]] = {
+    "hopper": (300_000, 0.4306792060534159),
+    "walker2d": (300_000, 0.30310642421245576),
+}
 
 # Sec. 5.2's rule applied to TD3's pooled ρ̃ at the pendulum table's own 100 000 steps,
 # 0.117 ± 0.150 (5 seeds, results/investigations/pendulum_100k_td3_s_lin, AMD EPYC; group1's
