@@ -109,27 +109,6 @@ def linear_weight(
     return schedules.linear_value(progress, jnp.float32(f_p1), jnp.float32(lam_max))
 
 
-def adaptive_weight(
-    lam: jax.Array,
-    rho_estimate: jax.Array,
-    *,
-    lam_min: float | jax.Array,
-    lam_max: float | jax.Array,
-    rho_min: float | jax.Array,
-    rho_max: float | jax.Array,
-    s_up: float | jax.Array = 2.0,
-    s_down: float | jax.Array = 0.5,
-) -> jax.Array:
-    """λ_{k+1} of the adaptive variants (•,adapt, sec. 4.2) from λ_k and the roughness
-    estimate ρ̃ of the evaluation episodes, eq. (7): down by s⁻ below ρ_m, up by s⁺ above
-    ρ_M, kept in [λ_m, λ_M]."""
-    return schedules.adaptive_step(
-        lam,
-        rho_estimate,
-        lam_min=lam_min,
-        lam_max=lam_max,
-        rho_min=rho_min,
-        rho_max=rho_max,
-        s_up=s_up,
-        s_down=s_down,
-    )
+# λ_{k+1} of the adaptive variants (•,adapt, sec. 4.2) from λ_k and the roughness estimate ρ̃
+# of the evaluation episodes, eq. (7): down by s⁻ below ρ_m, up by s⁺ above ρ_M, in [λ_m, λ_M].
+adaptive_weight = schedules.adaptive_step
