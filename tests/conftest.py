@@ -32,9 +32,15 @@ from _suite import (  # noqa: E402
     once_per_session,
 )
 
-jax.config.update("jax_compilation_cache_dir", COMPILE_CACHE)
-jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
-jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+# The suite's compile-cache options: every program, however quick to compile, is kept.
+_SUITE_OPTIONS = {
+    "jax_compilation_cache_dir": COMPILE_CACHE,
+    "jax_persistent_cache_min_compile_time_secs": 0.0,
+    "jax_persistent_cache_min_entry_size_bytes": 0,
+}
+for _name, _value in _SUITE_OPTIONS.items():
+    jax.config.update(_name, _value)
+_SUITE_XLA_FLAGS = os.environ.get("XLA_FLAGS")
 # Two host devices, as the CLI uses on a 2-core machine: experiment tests run sharded.
 jax.config.update("jax_num_cpu_devices", 2)
 # Every process the suite starts inherits XDG_CACHE_HOME (`subprocess_env` keeps it): the CLIs
@@ -42,22 +48,27 @@ jax.config.update("jax_num_cpu_devices", 2)
 link_xdg_cache()
 os.environ["XDG_CACHE_HOME"] = XDG_CACHE
 
-_CACHE_OPTIONS = ("jax_compilation_cache_dir", "jax_persistent_cache_min_compile_time_secs")
+
+def _suite_settings() -> None:
+    for name, value in _SUITE_OPTIONS.items():
+        jax.config.update(name, value)
+    if _SUITE_XLA_FLAGS is None:
+        os.environ.pop("XLA_FLAGS", None)
+    else:
+        os.environ["XLA_FLAGS"] = _SUITE_XLA_FLAGS
 
 
 @pytest.fixture(autouse=True)
 def _keep_the_suite_cache_options():
     """The CLI's and the paper benchmarks' `main` set up the process as a user's run does:
-    the compile cache's options and `XLA_FLAGS`. Put the suite's back after each test."""
-    options = {name: getattr(jax.config, name) for name in _CACHE_OPTIONS}
-    xla_flags = os.environ.get("XLA_FLAGS")
+    the compile cache's options (a 1 s minimum compile time among them) and `XLA_FLAGS`.
+    Each test starts and ends with the suite's, also after a module fixture that ran a
+    `main` before its first test: else the rest of that worker kept no quick program, and
+    its programs' keys in the cache depended on which files had run before (a miss when
+    xdist schedules them otherwise, or a file runs alone)."""
+    _suite_settings()
     yield
-    for name, value in options.items():
-        jax.config.update(name, value)
-    if xla_flags is None:
-        os.environ.pop("XLA_FLAGS", None)
-    else:
-        os.environ["XLA_FLAGS"] = xla_flags
+    _suite_settings()
 
 
 @pytest.fixture(scope="session")
