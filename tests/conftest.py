@@ -25,6 +25,7 @@ runtime.use_xla_cpu_flags()
 
 from _suite import (  # noqa: E402
     COMPILE_CACHE,
+    TINY,
     TINY_FLAGS,
     XDG_CACHE,
     child_env,
@@ -93,3 +94,16 @@ def cli_run(tmp_path_factory) -> str:
             assert "2 of 2 devices (cpu:0, cpu:1), 4 runs on the run axis" in f.read()
 
     return once_per_session(tmp_path_factory, "cli_run", build)
+
+
+@pytest.fixture(scope="session")
+def td3_run(tmp_path_factory) -> str:
+    """`TINY`'s td3 × 1 seed trained here (`experiment.run`, one device), once a session,
+    for the files that compare with, open or change one (tests/test_runtime.py,
+    test_runlock.py, test_trainer.py). Read it in place; copy it before changing anything."""
+    from std3_jax import experiment
+
+    def build(out: str) -> None:
+        experiment.run(experiment.prepare(TINY, "td3", 1, out), progress=False, make_plots=False)
+
+    return once_per_session(tmp_path_factory, "td3_run", build)

@@ -3,6 +3,7 @@ killed writer's lock is taken over with a message, readers take no lock."""
 
 import json
 import os
+import shutil
 import subprocess
 import sys
 import time
@@ -69,9 +70,11 @@ def test_no_lock_is_created_by_a_probe_or_counted_as_a_file_of_the_run(tmp_path)
         assert experiment.RunDir(str(tmp_path / "run")).contents() == []
 
 
-def test_resume_and_overwrite_of_a_run_being_trained_are_refused_and_change_nothing(tmp_path):
+def test_resume_and_overwrite_of_a_run_being_trained_are_refused_and_change_nothing(
+    tmp_path, td3_run
+):
     out = str(tmp_path / "run")
-    experiment.run(experiment.prepare(TINY, "td3", 1, out), progress=False, make_plots=False)
+    shutil.copytree(td3_run, out)  # a finished run of TINY's td3 × 1 seed (conftest.py)
     run_files = experiment.RunDir(out).contents  # every entry but the lock itself
     before = {name: os.path.getmtime(os.path.join(out, name)) for name in run_files()}
     holder = _hold(out)  # as if a training process held it

@@ -5,6 +5,7 @@ compiles with."""
 import functools
 import json
 import os
+import shutil
 import subprocess
 import sys
 
@@ -41,7 +42,7 @@ def test_run_layout_refuses_nothing_to_lay_out():
         runtime.run_layout(0, jax.devices())
 
 
-def test_a_single_run_trains_on_one_device_unpadded_and_resumes_bit_for_bit(tmp_path):
+def test_a_single_run_trains_on_one_device_unpadded_and_resumes_bit_for_bit(tmp_path, td3_run):
     assert len(jax.devices()) == 2  # conftest: two host devices, as the CLI on 2 cores
     out = str(tmp_path / "one")
     prepared = experiment.prepare(TINY, "td3", 1, out)
@@ -50,8 +51,7 @@ def test_a_single_run_trains_on_one_device_unpadded_and_resumes_bit_for_bit(tmp_
     experiment.run(prepared, progress=False, make_plots=False, max_chunks=1)
     assert RunDir(out).read_spec().exact is False  # config.json keeps the layout
     experiment.run(experiment.prepare_resume(out), progress=False, make_plots=False)
-    full = str(tmp_path / "full")
-    experiment.run(experiment.prepare(TINY, "td3", 1, full), progress=False, make_plots=False)
+    full = td3_run  # the same run, trained without a stop (conftest.py)
     assert experiment.read_metrics(out + "/metrics.csv") == experiment.read_metrics(
         full + "/metrics.csv"
     )
@@ -200,11 +200,13 @@ def test_the_dots_run_on_xla_s_own_kernels_unless_the_user_asks_for_ynnpack():
     assert ynnpack["state"] != ours["state"]
 
 
-def test_run_takes_a_prepared_run_and_the_01_arguments_with_a_deprecation_warning(tmp_path):
+def test_run_takes_a_prepared_run_and_the_01_arguments_with_a_deprecation_warning(
+    tmp_path, td3_run
+):
     old, new = str(tmp_path / "old"), str(tmp_path / "new")
     with pytest.warns(DeprecationWarning, match=r"experiment.run\(experiment.prepare\("):
         experiment.run(TINY, "td3", 1, old, progress=False, make_plots=False)
-    experiment.run(experiment.prepare(TINY, "td3", 1, new), progress=False, make_plots=False)
+    shutil.copytree(td3_run, new)  # experiment.run(experiment.prepare(TINY, "td3", 1, new))
     assert experiment.read_metrics(old + "/metrics.csv") == experiment.read_metrics(
         new + "/metrics.csv"
     )

@@ -4,6 +4,7 @@ resume and extension bit for bit."""
 
 import json
 import os
+import shutil
 
 import chex
 import jax
@@ -310,8 +311,9 @@ def test_the_evaluation_key_depends_on_the_run_key_and_the_step_alone():
     assert not np.array_equal(trainer.evaluation_key(other), key)
 
 
-def test_a_run_of_the_old_evaluation_stream_opens_but_does_not_resume(tmp_path):
-    out, _ = _run(tmp_path, "old", "td3", 1)
+def test_a_run_of_the_old_evaluation_stream_opens_but_does_not_resume(tmp_path, td3_run):
+    out = str(tmp_path / "old")
+    shutil.copytree(td3_run, out)  # TINY's td3 × 1 seed (conftest.py)
     obs = jnp.array([0.3, -0.9, 1.7])
     action = load_policy(out, "td3")(obs)
     path = os.path.join(out, "config.json")
