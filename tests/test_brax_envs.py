@@ -126,6 +126,7 @@ def test_every_backend_steps_finite(name: str, backend: str) -> None:
     assert np.all(np.isfinite(obs)) and np.all(np.isfinite(reward))
 
 
+@pytest.mark.e2e  # MJX's and MuJoCo's programs
 def test_mujoco_reference_matches_mjx_and_tells_backends_apart() -> None:
     """`env_throughput --agreement`: MuJoCo's own mj_step on the task's model is the
     reference. mjx (MuJoCo's JAX port) follows it on the inverted pendulum, spring does not,

@@ -113,7 +113,10 @@ def _tiny_brax_config(backend: str) -> TrainConfig:
     )
 
 
-@pytest.mark.parametrize("backend", BACKENDS)
+# mjx's state traces MuJoCo's model (seconds): end to end, as the MJX run below.
+@pytest.mark.parametrize(
+    "backend", [pytest.param(b, marks=pytest.mark.e2e) if b == "mjx" else b for b in BACKENDS]
+)
 def test_the_training_state_of_every_brax_backend_round_trips(tmp_path, backend):
     """Each backend family's pipeline state, as a resume restores it: mjx's has zero-size
     leaves, generalized, spring and positional carry `contact=None` (shapes from tracing

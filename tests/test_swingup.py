@@ -14,7 +14,7 @@ STEPS = 300
 ZERO, UNIFORM, BANG_BANG, PUMP = range(4)
 
 
-@pytest.fixture(scope="module", params=["mjx", "generalized"])
+@pytest.fixture(scope="module", params=[pytest.param("mjx", marks=pytest.mark.e2e), "generalized"])
 def rollouts(request):
     """One jitted, vmapped program: reset, then 4 action modes x 8 envs x STEPS steps.
 
