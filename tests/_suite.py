@@ -64,9 +64,12 @@ TINY_FLAGS = cli_flags()
 
 # The compile cache: the in-process tests' (conftest.py), and the one every process the suite
 # starts reads through XDG_CACHE_HOME (the CLIs' `runtime.compilation_cache_dir()`, which is
-# `$XDG_CACHE_HOME/std3_jax/jax`) or JAX_COMPILATION_CACHE_DIR (notebooks' kernels and the
-# documentation's snippets): one directory, so a program compiled anywhere in the suite is
-# compiled once. Tests that need a cold compile pass their own empty directory.
+# `$XDG_CACHE_HOME/std3_jax/jax`, a link to it) or JAX_COMPILATION_CACHE_DIR (notebooks'
+# kernels and the documentation's snippets): one directory, kept between runs of the suite.
+# JAX puts the directory's path in every key (its GPU autotuning cache's path is a compile
+# option, on CPU too), so a program is compiled once for each path that names it: once for
+# the CLIs (and `train.main` in-process), once for the in-process tests. Tests that need a
+# cold compile pass their own empty directory.
 COMPILE_CACHE = os.environ.get(
     "STD3_TEST_CACHE", os.path.join(tempfile.gettempdir(), "std3_jax_test_cache")
 )
