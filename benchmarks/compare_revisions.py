@@ -45,6 +45,7 @@ def copy_renamed(tree: str, target: str) -> None:
         (re.compile(r"^(\s*)import envs\b", re.M), r"\1import envs_base as envs"),
         (re.compile(r"^(\s*)from envs(\.| import)", re.M), r"\1from envs_base\2"),
         (re.compile(r'"envs\.'), '"envs_base.'),
+        (re.compile(r"\bstd3_jax_envs\b"), "envs_base"),  # envs/'s import name from 0.2.0
     ]
     for root, _, files in os.walk(target):
         for name in files:

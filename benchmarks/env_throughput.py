@@ -26,9 +26,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-import envs
-from envs.brax_envs import BACKENDS, DEFAULT_BACKENDS, RESCALED_IN_STEP
+import std3_jax_envs as envs
 from std3_jax.provenance import machine_info
+from std3_jax_envs.brax_envs import BACKENDS, DEFAULT_BACKENDS, RESCALED_IN_STEP
 
 if __package__:
     from benchmarks import _common

@@ -66,7 +66,7 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, default=2)
     parser.add_argument("--out", default=None, help="also write the JSON here")
     args = parser.parse_args()
-    import envs  # the registry, without starting JAX's backend
+    import std3_jax_envs as envs  # the registry, without starting JAX's backend
 
     names = _common.choose_names(parser, args.envs, list(envs.registered_names()), "--envs")
     if args.seeds < 1:

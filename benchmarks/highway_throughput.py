@@ -156,8 +156,8 @@ def bench_ours(n_envs: int, n_traffic: int, env_steps: int, repeats: int, device
     import jax
     import jax.numpy as jnp
 
-    from envs.highway import make_driving
     from std3_jax.runtime import run_sharding
+    from std3_jax_envs.highway import make_driving
 
     _common = _common_module()
 

@@ -40,7 +40,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-import envs
+import std3_jax_envs as envs
 from std3_jax import plots, roughness, summary
 from std3_jax import sweep as sweep_lib
 from std3_jax.config import TrainConfig
@@ -235,7 +235,7 @@ def write_figures(results: str, scale: str) -> list[str]:
             fig2 = json.load(f)
         numbers["fig2"] = fig2
         env = envs.make(PIECES[0].env).unwrapped
-        from envs.highway.render import plot_references
+        from std3_jax_envs.highway.render import plot_references
 
         traces = fig2["traces"]
         path = os.path.join(results, f"fig2{suffix}.png")

@@ -61,8 +61,10 @@ else:  # `python benchmarks/paper_table2.py`: this folder is sys.path[0]
     import _common
     import _pieces
 
-# Table 2's seven: every variant but the reward-penalty baseline (the highway's Fig. 6).
-ALL_VARIANTS: tuple[str, ...] = tuple(n for n, v in VARIANTS.items() if not v.reward_penalty)
+# Table 2's seven: every TD3 variant but the reward-penalty baseline (the highway's Fig. 6).
+ALL_VARIANTS: tuple[str, ...] = tuple(
+    n for n, v in VARIANTS.items() if v.algorithm == "td3" and not v.reward_penalty
+)
 ADAPTIVE = ("std3_s_adapt", "std3_c_adapt")
 
 

@@ -8,7 +8,7 @@ import io
 with contextlib.redirect_stdout(io.StringIO()):
     import brax.envs  # noqa: F401
 
-from envs.registry import (  # noqa: E402
+from std3_jax_envs.registry import (  # noqa: E402
     EnvInfo,
     EnvSpec,
     action_bounds,

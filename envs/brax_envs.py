@@ -20,7 +20,7 @@ import numpy as np
 from brax import fluid as brax_fluid
 from brax.envs.base import Env, PipelineEnv, Wrapper
 
-from envs.registry import PHYSICS_BACKENDS, check_backend
+from std3_jax_envs.registry import PHYSICS_BACKENDS, check_backend
 
 BACKENDS = PHYSICS_BACKENDS
 

@@ -30,7 +30,7 @@ from brax.envs.base import PipelineEnv, State
 from brax.io import mjcf
 from etils import epath
 
-from envs.brax_envs import default_backend
+from std3_jax_envs.brax_envs import default_backend
 
 HANG_DOWN = np.pi
 INIT_ANGLE_NOISE = 0.1

@@ -25,6 +25,7 @@ _EXPORTS = {
     "TrainState": "std3_jax.trainer",
     "make_train": "std3_jax.trainer",
     "make_train_fn": "std3_jax.trainer",
+    "register_env": "std3_jax_envs",  # your own env by name: `std3_jax_envs.register`
 }
 _MODULES = ("roughness", "runtime", "schedules", "smoothing")
 
@@ -33,9 +34,12 @@ __all__ = sorted([*_EXPORTS, *_MODULES])
 
 def __getattr__(name: str) -> Any:
     if name in _EXPORTS or name in _MODULES:
-        importlib.import_module("envs")  # first: imports brax quietly
-        module = importlib.import_module(_EXPORTS.get(name, f"std3_jax.{name}"))
-        value = getattr(module, name) if name in _EXPORTS else module
+        envs = importlib.import_module("std3_jax_envs")  # first: imports brax quietly
+        if name == "register_env":
+            value = envs.register
+        else:
+            module = importlib.import_module(_EXPORTS.get(name, f"std3_jax.{name}"))
+            value = getattr(module, name) if name in _EXPORTS else module
         globals()[name] = value
         return value
     raise AttributeError(f"module 'std3_jax' has no attribute {name!r}")

@@ -22,6 +22,10 @@ NOISE_TYPES = ("gaussian", "ou")
 # exploration noise alone, a = clip(ε, −1, 1), with the run's noise process (μ not used).
 WARMUP_ACTIONS = ("uniform", "noise")
 
+# The actor-critic the regulariser is added to: TD3 (the paper's) or SAC (a tanh-squashed
+# Gaussian policy with a learned entropy temperature α; its deterministic action tanh(mean)
+# is what R_smooth and evaluation read). A variant sets it (`variants.Variant.algorithm`).
+ALGORITHMS = ("td3", "sac")
 REGULARIZERS = ("none", "supervised", "contrastive")
 SCHEDULES = ("fixed", "linear", "adaptive")
 # Step counters are int32 on the device: every step count must stay below this.
@@ -49,6 +53,7 @@ class TrainConfig:
 
     env: str = "pendulum"
     backend: str | None = None  # physics backend of a Brax env; None: the env's default
+    algorithm: str = "td3"  # td3 or sac (static: they are different programs); set by variant
     # --- budget (static)
     total_steps: int = 100_000
     warmup_steps: int = 10_000
@@ -75,6 +80,9 @@ class TrainConfig:
     use_smoothing: bool = True  # the S/C regulariser R_smooth of eq. (6) (μ(s_{t+1}))
     use_spatial: bool = False  # the CAPS spatial term λ_sp E[ρ(μ(s), μ(s + ε))]
     use_reward_penalty: bool = False  # the reward-penalty baseline w_S r_S (sec. 5.3)
+    # --- SAC's entropy temperature (static; read only with algorithm="sac")
+    init_entropy_coef: float = 1.0  # α at the start (SB3's and sbx's "auto_1.0")
+    target_entropy: float | None = None  # H̄ of α's loss; None: −|A| (SB3, sbx, brax)
     # --- TD3 hyperparameters (traced)
     actor_lr: float = traced(1e-3)  # Adam's η, per run through optax.inject_hyperparams
     critic_lr: float = traced(1e-3)
@@ -158,6 +166,7 @@ BOOL_FIELDS = ("normalize_obs", "normalize_reward", "use_smoothing", "use_spatia
 BOOL_FIELDS += ("use_reward_penalty",)
 TUPLE_FIELDS = ("actor_hidden", "critic_hidden")
 CHOICES = {
+    "algorithm": ALGORITHMS,
     "noise_type": NOISE_TYPES,
     "warmup_actions": WARMUP_ACTIONS,
     "roughness_norm": ROUGHNESS_NORMS,
@@ -202,13 +211,25 @@ def _positive(name: str, value: Any) -> None:
 
 def validate(config: TrainConfig) -> None:
     """Raise ConfigError naming the first field that is out of range and what is allowed."""
-    from envs import check_backend, registered_names
+    from std3_jax_envs import check_backend, registered_names
+    from std3_jax_envs.registry import check_import_path, is_import_path
 
-    if config.env not in registered_names():
+    if not isinstance(config.env, str):
         raise ConfigError(
-            f"unknown env {config.env!r}; valid names are: {', '.join(registered_names())}"
+            f"env must be a name or an import path 'package.module:factory', got "
+            f"{type(config.env).__name__} (register an env object first: "
+            "std3_jax_envs.register(name, env))"
+        )
+    if not is_import_path(config.env) and config.env not in registered_names():
+        raise ConfigError(
+            f"unknown env {config.env!r}; valid names are: {', '.join(registered_names())}, "
+            "or your own env as 'package.module:factory'"
         )
     try:
+        # Only the form here: a config (a run directory's, for `load_policy`) need not import
+        # its env; `make_setup` imports and checks it before anything compiles.
+        if is_import_path(config.env):
+            check_import_path(config.env)
         check_backend(config.env, config.backend)
     except ValueError as err:
         raise ConfigError(str(err)) from None
@@ -306,7 +327,11 @@ def validate(config: TrainConfig) -> None:
         )
     except ValueError as err:
         raise ConfigError(str(err)) from None
+    _positive("init_entropy_coef", config.init_entropy_coef)
+    if config.target_entropy is not None:
+        _finite("target_entropy", config.target_entropy)
     _check_switches(config)
+    _check_algorithm(config)
 
 
 ADAPTIVE_NAMES = {
@@ -341,6 +366,29 @@ def _check_switches(config: TrainConfig) -> None:
         )
 
 
+def _check_algorithm(config: TrainConfig) -> None:
+    """Settings of one algorithm given to the other would silently do nothing: refuse them."""
+    if config.algorithm == "td3":
+        if config.init_entropy_coef != 1.0 or config.target_entropy is not None:
+            raise ConfigError(
+                "init_entropy_coef and target_entropy are SAC's entropy temperature; td3 has "
+                "none (train the sac or ssac_* variants to use them)"
+            )
+        return
+    if config.noise_type != "gaussian":
+        raise ConfigError(
+            f"noise_type={config.noise_type!r} is TD3's exploration noise; SAC explores by "
+            "sampling its own policy (set noise_type=gaussian)"
+        )
+    if config.warmup_actions != "uniform":
+        raise ConfigError(
+            f"warmup_actions={config.warmup_actions!r} plays TD3's exploration noise; SAC's "
+            "warm-up is uniform random actions (set warmup_actions=uniform)"
+        )
+    if config.use_reward_penalty:
+        raise ConfigError("use_reward_penalty is td3_reward_penalty's, a TD3 baseline")
+
+
 def _expected_type(name: str) -> str:
     if name in INT_FIELDS:
         return "an integer" + (" or none" if name == "episode_length" else "")
@@ -352,6 +400,8 @@ def _expected_type(name: str) -> str:
         return "one of " + ", ".join(CHOICES[name])
     if name == "backend":
         return "a backend name or none"
+    if name == "target_entropy":
+        return "a number or none"
     if name == "env":
         return "an env name"
     return "a number"
@@ -387,6 +437,8 @@ def _parse_value(name: str, raw: str) -> Any:
         return tuple(parse_int(p) for p in parts)
     if name == "backend":
         return None if text.lower() in ("none", "") else text
+    if name == "target_entropy" and text.lower() == "none":
+        return None
     if name in CHOICES or name == "env":
         return text
     value = float(text)
@@ -414,6 +466,8 @@ def parse_assignment(assignment: str) -> tuple[str, Any]:
 # Fields a `--set` may not change, and what to use instead.
 NOT_SETTABLE = {
     "env": "choose the env with --env, not --set env=…",
+    "algorithm": "algorithm is set by the variant (td3, std3_*: TD3; sac, ssac_*: SAC); "
+    "choose variants with --variant",
     "regularizer": "regularizer is set by the variant; choose variants with --variant",
     "schedule": "schedule is set by the variant; choose variants with --variant",
 }

@@ -46,7 +46,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def render_kind(env_name: str) -> str:
     """'gif' (highway), 'html' (Brax physics) or 'png' (the classic envs)."""
-    from envs.registry import get_spec
+    from std3_jax_envs.registry import get_spec
 
     if env_name.startswith("highway"):
         return "gif"
@@ -96,7 +96,7 @@ def render(path: str, env_name: str, env: Any, states: Any, actions: Any) -> Non
 
     kind = check_render_path(path, env_name)
     if kind == "gif":
-        from envs.highway.render import render_episode_gif
+        from std3_jax_envs.highway.render import render_episode_gif
 
         render_episode_gif(env.unwrapped, states.pipeline_state, path, every=2)
     elif kind == "html":

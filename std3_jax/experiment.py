@@ -63,6 +63,7 @@ from std3_jax.rundir import (
 from std3_jax.runlock import RunLock
 from std3_jax.trainer import TrainSetup, TrainState, init, make_setup, train_round
 from std3_jax.variants import Variant, make_hyperparams, parse_variants
+from std3_jax_envs.registry import factory_path
 
 T = TypeVar("T")
 
@@ -139,6 +140,9 @@ def make_spec(
         "action_high": np.asarray(info.action_high).tolist(),
         "episode_length": info.episode_length,
     }
+    factory = factory_path(config.env)
+    if factory is not None and factory != config.env:  # a registered user env: how to find it
+        env["factory"] = factory
     seed_range = tuple(range(first_seed, first_seed + seeds))
     return RunSpec(config, parsed, seed_range, env, grid, exact=exact, retention=retention)
 

@@ -1,4 +1,5 @@
-"""Actor μ(s; θ_μ) and twin critics Q_{1,2}(s, a; θ_Q) as flax modules (TD3, sec. 2)."""
+"""Actor μ(s; θ_μ) and twin critics Q_{1,2}(s, a; θ_Q) as flax modules (TD3, sec. 2), and
+SAC's tanh-squashed Gaussian policy."""
 
 from __future__ import annotations
 
@@ -96,6 +97,54 @@ class Actor(nn.Module):
     @nn.compact
     def __call__(self, obs: jax.Array) -> jax.Array:
         return jnp.tanh(MLP(self.hidden_sizes, self.action_size)(obs))
+
+
+# SAC's log σ is clipped to this range (SB3's and sbx's LOG_STD_MIN, LOG_STD_MAX).
+LOG_STD_MIN, LOG_STD_MAX = -20.0, 2.0
+
+
+class GaussianActor(nn.Module):
+    """SAC's policy π(a|s) = tanh(N(m(s), σ(s)²)): one MLP with outputs m and log σ.
+
+    Called, it gives the deterministic action tanh(m(s)) ∈ [−1, 1]^A, as `Actor` does: the
+    action that evaluation, `load_policy` and the regulariser R_smooth read.
+    `distribution` gives (m, log σ), log σ clipped to [LOG_STD_MIN, LOG_STD_MAX].
+    """
+
+    hidden_sizes: Sequence[int]
+    action_size: int
+
+    def setup(self) -> None:
+        self.mlp = MLP(self.hidden_sizes, 2 * self.action_size)
+
+    def distribution(self, obs: jax.Array) -> tuple[jax.Array, jax.Array]:
+        out = self.mlp(obs)
+        mean, log_std = out[..., : self.action_size], out[..., self.action_size :]
+        return mean, jnp.clip(log_std, LOG_STD_MIN, LOG_STD_MAX)
+
+    def __call__(self, obs: jax.Array) -> jax.Array:
+        return jnp.tanh(self.distribution(obs)[0])
+
+
+def squashed_sample(
+    mean: jax.Array, log_std: jax.Array, key: jax.Array
+) -> tuple[jax.Array, jax.Array]:
+    """a = tanh(m + σ ε), ε ~ N(0, I), and log π(a|s) summed over the action's dimensions,
+    with the tanh's change of variables: log N(u; m, σ²) − Σ log(1 − tanh²(u)), the latter
+    as 2 (log 2 − u − softplus(−2u)) (exact, and finite for large |u|)."""
+    noise = jax.random.normal(key, mean.shape)
+    pre_tanh = mean + jnp.exp(log_std) * noise
+    gaussian = -0.5 * jnp.square(noise) - log_std - 0.5 * jnp.log(2.0 * jnp.pi)
+    log_det = 2.0 * (jnp.log(2.0) - pre_tanh - jax.nn.softplus(-2.0 * pre_tanh))
+    return jnp.tanh(pre_tanh), jnp.sum(gaussian - log_det, axis=-1)
+
+
+def make_actor(algorithm: str, hidden_sizes: Sequence[int], action_size: int) -> nn.Module:
+    """The actor of `algorithm`: TD3's deterministic `Actor` or SAC's `GaussianActor`; both
+    map observations to the deterministic action in [−1, 1]^A when called."""
+    if algorithm == "sac":
+        return GaussianActor(tuple(hidden_sizes), action_size)
+    return Actor(tuple(hidden_sizes), action_size)
 
 
 class TwinCritic(nn.Module):

@@ -12,7 +12,7 @@ import numpy as np
 
 from std3_jax import normalization
 from std3_jax.errors import ConfigError
-from std3_jax.networks import Actor, to_env_units
+from std3_jax.networks import make_actor, to_env_units
 from std3_jax.rundir import RunDir
 
 
@@ -74,7 +74,7 @@ def load_policy(
     config = spec.config
     low = jnp.asarray(spec.env["action_low"], jnp.float32)
     high = jnp.asarray(spec.env["action_high"], jnp.float32)
-    actor = Actor(config.actor_hidden, len(spec.env["action_low"]))
+    actor = make_actor(config.algorithm, config.actor_hidden, len(spec.env["action_low"]))
     normalize = config.normalize_obs
     clip = config.obs_clip
 

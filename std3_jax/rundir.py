@@ -66,6 +66,7 @@ EVAL_STREAM_VERSIONS = {1: "0.1", 2: "0.2"}
 # Fields added after STATE_LAYOUT 2, left out of the fingerprint at these defaults so that
 # the checkpoints of earlier runs (which trained with them) still resume.
 FINGERPRINT_DEFAULTS = {"num_envs": 1, "updates_per_step": 1, "warmup_actions": "uniform"}
+FINGERPRINT_DEFAULTS.update(algorithm="td3", init_entropy_coef=1.0, target_entropy=None)
 CONFIG_FILE = "config.json"
 METRICS_FILE = "metrics.csv"
 SUMMARY_FILE = "summary.json"
@@ -241,6 +242,8 @@ def spec_from_json(meta: Any, source: str = CONFIG_FILE) -> RunSpec:
     values = meta["config"]
     if not isinstance(values, dict):
         raise RunDirError(f"{source}: 'config' must be an object")
+    if isinstance(meta["env"], dict):
+        _find_recorded_env(values.get("env"), meta["env"])
     try:
         variants = parse_variants(list(meta["variants"]))
         if version == 0:
@@ -299,6 +302,38 @@ def spec_from_json(meta: Any, source: str = CONFIG_FILE) -> RunSpec:
         eval_stream=eval_stream,
         retention=retention,
     )
+
+
+def _find_recorded_env(name: Any, env: dict[str, Any]) -> None:
+    """Register a user env that a run recorded but this process has not: by the factory's
+    import path in config.json, or, where it had none (an object, a lambda, a factory in
+    `__main__`), as an env that says how to register it again when it is made. So the run
+    opens in any process (`load_policy` needs no env), and resume and evaluate either find
+    the env or fail in one line."""
+    from std3_jax_envs import register, registered_names
+    from std3_jax_envs.registry import EnvSpec, is_import_path
+
+    if not isinstance(name, str) or is_import_path(name) or name in registered_names():
+        return
+    length = env.get("episode_length")
+    length = length if isinstance(length, int) and not isinstance(length, bool) else None
+    factory = env.get("factory")
+    if isinstance(factory, str):
+        try:
+            register(name, factory, episode_length=length)
+            return
+        except ValueError:
+            pass  # not importable here: the placeholder below says so when it is made
+
+    def unavailable(**_: Any) -> Any:
+        where = f" (its factory {factory} does not import here)" if factory else ""
+        raise ValueError(
+            f"env {name!r} was registered in the process that trained this run{where}; "
+            f"register it again first: std3_jax_envs.register({name!r}, env_or_factory), or "
+            "train with an import path as the env, --env package.module:factory"
+        )
+
+    register(name, EnvSpec(unavailable, length or 1, user=True))
 
 
 def check_eval_stream(spec: RunSpec, path: str) -> None:

@@ -71,12 +71,13 @@ def summarize(
 
     Per seed, the B best evaluations by R̃_π within the last T_B of training; pooled over
     seeds, mean ± std of R̃_π, return, ρ̃_π, s̃ and the FFT score, and each mean's % change
-    relative to TD3's (when TD3 is among the variants). Also the median over seeds of each
+    relative to its algorithm's baseline (TD3's, or SAC's for the SAC variants; when the
+    baseline is among the variants). Also the median over seeds of each
     seed's pooled return, and per-seed finals. `rows` are metrics.csv rows.
 
     With a `sweep`, each variant × sweep point is summarised on its own, under its label
     (`sweep.label`), with its `variant` and swept values; the % change is relative to TD3
-    at the same point if it was trained there, else to plain `td3`.
+    at the same point if it was trained there, else to the plain baseline.
     """
     validate_protocol(best, last_fraction)
     swept = sweep_lib.keys(sweep)
@@ -93,19 +94,23 @@ def summarize(
         out["sweep"] = {k: list(values) for k, values in sweep}
     by_run = rows_by_run([r for r in rows if r["variant"] in variants], swept)
     references = {}
-    td3 = get_variant("td3")
     for variant in variants:
+        baseline = get_variant(get_variant(variant).baseline)
         for point in sweep_lib.variant_points(sweep, get_variant(variant)):
             name = sweep_lib.label(variant, point)
-            references[name] = sweep_lib.label(
-                "td3", {k: v for k, v in point.items() if not td3.ignores(k)}
+            references[name] = (
+                sweep_lib.label(
+                    baseline.name, {k: v for k, v in point.items() if not baseline.ignores(k)}
+                ),
+                baseline.name,
             )
             per_seed_rows = {seed: by_run.get((name, seed), []) for seed in seeds}
             stats = _pooled_stats(per_seed_rows, total_steps, best, last_fraction)
             if stats is not None:
                 out["variants"][name] = {"variant": variant, **point, **stats} if swept else stats
     for name, stats in out["variants"].items():
-        reference = out["variants"].get(references[name], out["variants"].get("td3"))
+        at_point, plain = references[name]
+        reference = out["variants"].get(at_point, out["variants"].get(plain))
         if reference is None:
             continue
         for metric in POOLED.values():
@@ -187,16 +192,19 @@ def _pooled_stats(
 
 
 def format_table(summary: dict[str, Any], env: str) -> str:
-    """A paper-style table: return and roughness (mean ± std) with % change vs TD3."""
+    """A paper-style table: return and roughness (mean ± std) with % change vs the
+    algorithm's baseline (TD3, or SAC for the SAC variants)."""
     best, last = summary["protocol"]["best"], summary["protocol"]["last_fraction"]
     lines = [
         f"{env}: best {_count(best, 'evaluation')} in the last {last:.0%} of training "
         "(ranked by reward per step), pooled over seeds",
     ]
     width = max([14, *(len(name) for name in summary["variants"])])
-    lines.append(
-        f"{'variant':<{width}} {'return':>20} {'Δ vs TD3':>10} {'roughness':>22} {'Δ vs TD3':>10}"
-    )
+    baselines = {
+        get_variant(s.get("variant", name)).baseline for name, s in summary["variants"].items()
+    }
+    delta = f"Δ vs {baselines.pop().upper()}" if len(baselines) == 1 else "Δ"
+    lines.append(f"{'variant':<{width}} {'return':>20} {delta:>10} {'roughness':>22} {delta:>10}")
     for name, s in summary["variants"].items():
         d_ret = s.get("return_change_pct")
         d_rough = s.get("roughness_change_pct")

@@ -39,16 +39,16 @@ def _choices_epilog() -> str:
     """The envs and variants the CLI accepts, for --help."""
     import textwrap
 
-    from envs import registered_names
     from std3_jax.variants import VARIANTS
+    from std3_jax_envs import registered_names
 
     def wrap(text: str) -> str:
         return textwrap.fill(text, 92, initial_indent="  ", subsequent_indent="    ")
 
     envs_line = wrap(", ".join(registered_names()))
     variant_lines = "\n".join(
-        f"  {v.name:20s} R_smooth {v.regularizer}, λ_s schedule {v.schedule}"
-        + (", reward penalty w_S" if v.reward_penalty else "")
+        f"  {v.name:20s} {v.algorithm.upper()}, R_smooth {v.regularizer}, λ_s schedule "
+        f"{v.schedule}" + (", reward penalty w_S" if v.reward_penalty else "")
         for v in VARIANTS.values()
     )
     return f"environments (--env):\n{envs_line}\n\nvariants (--variant):\n{variant_lines}\n\n"
@@ -57,7 +57,7 @@ def _choices_epilog() -> str:
 def build_parser() -> argparse.ArgumentParser:
     parser = OneLineParser(
         prog="python -m std3_jax.train",
-        description="Train TD3 / smoothed TD3 variants × seeds in one compiled program.",
+        description="Train TD3 or SAC and their smoothed variants × seeds in one compiled program.",
         epilog=_choices_epilog() + EPILOG,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
@@ -247,7 +247,8 @@ def resolve(args: argparse.Namespace):
         raise ConfigError(f"--seeds must be at most {MAX_RUNS}, got {seeds}")
     # its upper bound, first seed + seeds ≤ 2**32, is make_spec's check (the API's too)
     first_seed = _int_flag("--first-seed", args.first_seed, minimum=0) or 0
-    out = args.out if args.out is not None else f"runs/{env}"
+    # an import path's ':' is not a file-name character everywhere
+    out = args.out if args.out is not None else f"runs/{env.replace(':', '.')}"
     if not out.strip():
         raise ConfigError("--out must be a non-empty path")
     return config, variants, seeds, first_seed, out

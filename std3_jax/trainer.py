@@ -6,6 +6,11 @@ variants (stacked `HyperParams`) turns any of them into one program for all runs
 `make_train(config)` binds them into the `Trainer` the host loop (`experiment.py`) and
 `make_train_fn` call.
 
+The algorithm is TD3 or SAC (`config.algorithm`, static): SAC differs only where it must,
+in `explore` (a draw of its policy), the two losses (`losses.make_losses`), and the actor
+update (its temperature α takes a step; it has no target policy). The regulariser, the
+schedules, evaluation (of the deterministic action) and everything around them are shared.
+
 One training round is `train_chunk` (`eval_every` env steps, TD3 updates), then
 `evaluate` (E deterministic episodes; pure, the state is untouched), then
 `adapt_smoothing` (the adaptive schedule's λ_k from ρ̃).
@@ -28,18 +33,20 @@ import jax.numpy as jnp
 import optax
 from brax.envs.base import Env
 from brax.envs.base import State as EnvState
+from flax import linen as nn
 from flax import struct
 
-import envs
-from envs import EnvInfo
-from envs.registry import PHYSICS_BACKENDS
-from envs.wrappers import FreshAutoResetWrapper
+import std3_jax_envs as envs
 from std3_jax import buffer, exploration, normalization, roughness, schedules
 from std3_jax.config import TrainConfig
 from std3_jax.episodes import EpisodeMetrics, make_episode_runner
-from std3_jax.losses import ActorLossInfo, Losses, make_losses
-from std3_jax.networks import Actor, TwinCritic, to_env_units
+from std3_jax.errors import ConfigError
+from std3_jax.losses import ActorLossInfo, Losses, entropy_coef_loss, make_losses
+from std3_jax.networks import TwinCritic, make_actor, squashed_sample, to_env_units
 from std3_jax.variants import SCHEDULE_ADAPTIVE, SCHEDULE_LINEAR, HyperParams
+from std3_jax_envs import EnvInfo
+from std3_jax_envs.registry import PHYSICS_BACKENDS
+from std3_jax_envs.wrappers import FreshAutoResetWrapper
 
 Params = chex.ArrayTree
 
@@ -53,12 +60,20 @@ class SmoothingState:
 
 
 @struct.dataclass
+class EntropyState:
+    """SAC's entropy temperature: log α and its Adam state (learning rate: the actor's)."""
+
+    log_coef: jax.Array
+    opt_state: optax.OptState
+
+
+@struct.dataclass
 class TrainState:
     """The whole state of one training run (one seed, one variant)."""
 
     actor_params: Params
     critic_params: Params
-    target_actor_params: Params
+    target_actor_params: Params  # TD3's μ'; None for SAC, which has no target policy
     target_critic_params: Params
     actor_opt_state: optax.OptState
     critic_opt_state: optax.OptState
@@ -74,6 +89,7 @@ class TrainState:
     actor_steps: jax.Array  # actor and target updates, one per policy_delay critic updates
     key: jax.Array  # the training stream: exploration, batches, target noise
     eval_key: jax.Array  # the evaluation stream, fixed at `init` (`evaluation_key`)
+    entropy: EntropyState | None = None  # SAC's α; None for TD3
 
 
 class StepMetrics(NamedTuple):
@@ -129,11 +145,17 @@ class TrainSetup:
     env: Env  # time-limited; evaluation episodes run on it
     train_env: Env  # `env` with fresh-key automatic resets
     info: EnvInfo
-    actor: Actor
+    actor: nn.Module  # `networks.Actor` (TD3) or `networks.GaussianActor` (SAC)
     critic: TwinCritic
     actor_optimizer: optax.GradientTransformation
     critic_optimizer: optax.GradientTransformation
     losses: Losses
+    entropy_optimizer: optax.GradientTransformation | None = None  # SAC's α (log α's Adam)
+    target_entropy: float = 0.0  # SAC's H̄ (`config.target_entropy`, by default −|A|)
+
+    @property
+    def is_sac(self) -> bool:
+        return self.config.algorithm == "sac"
 
 
 class Trainer(NamedTuple):
@@ -150,14 +172,17 @@ class Trainer(NamedTuple):
 def make_env(config: TrainConfig) -> tuple[Env, EnvInfo]:
     """The time-limited env of `config` and its static facts."""
     overrides = {} if config.backend is None else {"backend": config.backend}
-    env = envs.make(config.env, episode_length=config.episode_length, **overrides)
+    try:
+        env = envs.make(config.env, episode_length=config.episode_length, **overrides)
+    except ValueError as err:  # a user env that is not what the trainer needs: one line
+        raise ConfigError(str(err)) from None
     return env, envs.env_info(env)
 
 
 def make_setup(config: TrainConfig) -> TrainSetup:
     """Build the env, the networks, the optimisers and the losses of `config`."""
     env, info = make_env(config)
-    actor = Actor(config.actor_hidden, info.action_size)
+    actor = make_actor(config.algorithm, config.actor_hidden, info.action_size)
     critic = TwinCritic(config.critic_hidden)
     weights = roughness.agent_weights(config.roughness_norm, info.action_low, info.action_high)
     return TrainSetup(
@@ -171,12 +196,21 @@ def make_setup(config: TrainConfig) -> TrainSetup:
         # at `init`, so it can differ between the runs of one program (a sweep).
         actor_optimizer=optax.inject_hyperparams(optax.adam)(learning_rate=config.actor_lr),
         critic_optimizer=optax.inject_hyperparams(optax.adam)(learning_rate=config.critic_lr),
+        entropy_optimizer=(
+            optax.inject_hyperparams(optax.adam)(learning_rate=config.actor_lr)
+            if config.algorithm == "sac"
+            else None
+        ),
         losses=make_losses(
             actor,
             critic,
             weights,
             use_smoothing=config.use_smoothing,
             use_spatial=config.use_spatial,
+            algorithm=config.algorithm,
+        ),
+        target_entropy=(
+            -float(info.action_size) if config.target_entropy is None else config.target_entropy
         ),
     )
 
@@ -224,11 +258,16 @@ def exploration_noise(
 
 
 def explore(setup: TrainSetup, state: TrainState, key: jax.Array) -> tuple[TrainState, jax.Array]:
-    """Behaviour policy β(s) = clip(μ(s) + ε, −1, 1), ε Gaussian or Ornstein-Uhlenbeck.
+    """Behaviour policy β(s) = clip(μ(s) + ε, −1, 1), ε Gaussian or Ornstein-Uhlenbeck;
+    SAC's is a draw a ~ π(s) of its own policy.
 
-    Returns the state with the new noise x_t and the agent-unit action.
+    Returns the state with the new noise x_t (SAC: unchanged) and the agent-unit action.
     """
-    mean = setup.actor.apply(state.actor_params, normalized_obs(setup, state, state.env_state.obs))
+    obs = normalized_obs(setup, state, state.env_state.obs)
+    if setup.is_sac:
+        mean, log_std = setup.actor.apply(state.actor_params, obs, method="distribution")
+        return state, squashed_sample(mean, log_std, key)[0]
+    mean = setup.actor.apply(state.actor_params, obs)
     state, noise = exploration_noise(setup, state, key, mean.shape)
     return state, jnp.clip(mean + noise, -1.0, 1.0)
 
@@ -343,10 +382,17 @@ def init(setup: TrainSetup, key: jax.Array, hparams: HyperParams) -> TrainState:
     act = jnp.zeros((1, info.action_size))
     actor_params = setup.actor.init(actor_key, obs)
     critic_params = setup.critic.init(critic_key, obs, act)
+    entropy = None
+    if setup.is_sac:
+        log_coef = jnp.log(jnp.float32(setup.config.init_entropy_coef))
+        entropy = EntropyState(
+            log_coef=log_coef,
+            opt_state=_with_learning_rate(setup.entropy_optimizer.init(log_coef), hparams.actor_lr),
+        )
     state = TrainState(
         actor_params=actor_params,
         critic_params=critic_params,
-        target_actor_params=actor_params,
+        target_actor_params=None if setup.is_sac else actor_params,
         target_critic_params=critic_params,
         actor_opt_state=_with_learning_rate(
             setup.actor_optimizer.init(actor_params), hparams.actor_lr
@@ -369,6 +415,7 @@ def init(setup: TrainSetup, key: jax.Array, hparams: HyperParams) -> TrainState:
         actor_steps=jnp.int32(0),
         key=key,
         eval_key=eval_key,
+        entropy=entropy,
     )
     return warmup(setup, state, warmup_key)
 
@@ -414,14 +461,20 @@ def sample_batch(setup: TrainSetup, state: TrainState, key: jax.Array) -> buffer
 def critic_update(
     setup: TrainSetup, state: TrainState, batch: buffer.Transition, key: jax.Array
 ) -> tuple[TrainState, jax.Array, jax.Array]:
-    """One Adam step on the twin-critic TD3 loss; returns (state, loss, mean Q)."""
+    """One Adam step on the twin-critic loss (TD3's, or SAC's with the run's α); returns
+    (state, loss, mean Q)."""
+    if setup.is_sac:  # SAC's target reads the current policy π, with its entropy term
+        policy_params, extra = state.actor_params, (entropy_coef(state),)
+    else:
+        policy_params, extra = state.target_actor_params, ()
     (loss, q), grads = jax.value_and_grad(setup.losses.critic_loss, has_aux=True)(
         state.critic_params,
-        state.target_actor_params,
+        policy_params,
         state.target_critic_params,
         batch,
         state.hparams,
         key,
+        *extra,
     )
     updates, opt_state = setup.critic_optimizer.update(
         grads, state.critic_opt_state, state.critic_params
@@ -442,25 +495,47 @@ def actor_update(
     key: jax.Array,
 ) -> tuple[TrainState, jax.Array, ActorLossInfo]:
     """One Adam step on the STD3 actor loss of eq. (6) with λ_s = `weight`, then the Polyak
-    updates of both targets (τ)."""
+    updates of both targets (τ). SAC: its actor loss with the same regulariser, then one
+    Adam step on α's loss, then the critics' Polyak update (it has no target policy)."""
+    extra = (entropy_coef(state),) if setup.is_sac else ()
     (loss, parts), grads = jax.value_and_grad(setup.losses.actor_loss, has_aux=True)(
-        state.actor_params, state.critic_params, batch, state.hparams, weight, key
+        state.actor_params, state.critic_params, batch, state.hparams, weight, key, *extra
     )
     updates, opt_state = setup.actor_optimizer.update(
         grads, state.actor_opt_state, state.actor_params
     )
     actor_params = optax.apply_updates(state.actor_params, updates)
     tau = state.hparams.tau
+    target_actor_params = None
+    if setup.is_sac:
+        state = update_entropy_coef(setup, state, parts.log_prob)
+    else:
+        target_actor_params = optax.incremental_update(actor_params, state.target_actor_params, tau)
     state = state.replace(
         actor_params=actor_params,
         actor_opt_state=opt_state,
-        target_actor_params=optax.incremental_update(actor_params, state.target_actor_params, tau),
+        target_actor_params=target_actor_params,
         target_critic_params=optax.incremental_update(
             state.critic_params, state.target_critic_params, tau
         ),
         actor_steps=state.actor_steps + 1,
     )
     return state, loss, parts
+
+
+def entropy_coef(state: TrainState) -> jax.Array:
+    """SAC's α = exp(log α), held fixed in the losses that read it."""
+    return jax.lax.stop_gradient(jnp.exp(state.entropy.log_coef))
+
+
+def update_entropy_coef(setup: TrainSetup, state: TrainState, log_prob: jax.Array) -> TrainState:
+    """One Adam step on SAC's temperature loss (`losses.entropy_coef_loss`), from the actor
+    batch's E[log π(a|s)] before the actor's step (as SB3 and sbx)."""
+    entropy = state.entropy
+    grad = jax.grad(entropy_coef_loss)(entropy.log_coef, log_prob, setup.target_entropy)
+    updates, opt_state = setup.entropy_optimizer.update(grad, entropy.opt_state, entropy.log_coef)
+    log_coef = optax.apply_updates(entropy.log_coef, updates)
+    return state.replace(entropy=EntropyState(log_coef=log_coef, opt_state=opt_state))
 
 
 def collect_and_update_critic(

@@ -1,5 +1,5 @@
-"""The named TD3/STD3 variants (Table 2's seven and the reward-penalty baseline of sec. 5.3)
-and the traced `HyperParams` of a run.
+"""The named variants (Table 2's seven on TD3, the reward-penalty baseline of sec. 5.3, and
+the same seven on SAC) and the traced `HyperParams` of a run.
 
 A variant is a `.replace` of the config's traced fields (which regulariser, which schedule),
 so any set of variants, and any sweep of the traced fields, trains in one compiled, vmapped
@@ -44,17 +44,26 @@ _SCHEDULE_KEYS = {
 _VARIANT_KEYS = frozenset(k for keys in _SCHEDULE_KEYS.values() for k in keys) | {
     "reward_penalty_weight"
 }
+# TD3's exploration and target-policy noise, which SAC (a stochastic policy) does not read.
+_TD3_ONLY_KEYS = frozenset({"exploration_noise", "ou_theta", "target_noise", "target_noise_clip"})
 
 
 @dataclasses.dataclass(frozen=True)
 class Variant:
-    """A named method: a `.replace` of the config's `regularizer` and `schedule`, and
-    whether it trains on the smoothness-penalised reward (w_S = `reward_penalty_weight`)."""
+    """A named method: a `.replace` of the config's `regularizer` and `schedule`, whether
+    it trains on the smoothness-penalised reward (w_S = `reward_penalty_weight`), and the
+    actor-critic it is added to (`algorithm`, a static field the config must have)."""
 
     name: str
     regularizer: str
     schedule: str
     reward_penalty: bool = False
+    algorithm: str = "td3"
+
+    @property
+    def baseline(self) -> str:
+        """The variant its % columns compare with: its algorithm without a regulariser."""
+        return self.algorithm
 
     def changes(self) -> dict[str, Any]:
         """The config fields this variant sets. TD3 logs λ_s = 0 (it has no R_smooth), and
@@ -70,6 +79,8 @@ class Variant:
         """Whether this variant's training does not depend on traced field `key`: TD3 has
         no schedule, each schedule reads only its own weights, and only the reward-penalty
         baseline reads w_S."""
+        if key in _TD3_ONLY_KEYS:
+            return self.algorithm != "td3"
         if key not in _VARIANT_KEYS:
             return False
         if key == "reward_penalty_weight":
@@ -78,6 +89,12 @@ class Variant:
 
     def apply(self, config: TrainConfig) -> TrainConfig:
         """`config` with this variant's fields set (and validated)."""
+        if config.algorithm != self.algorithm:
+            raise ConfigError(
+                f"{self.name} trains {self.algorithm.upper()}, but the config's algorithm is "
+                f"{config.algorithm!r}; one run trains one algorithm (the CLI sets it from "
+                f"--variant; in Python, config.replace(algorithm={self.algorithm!r}))"
+            )
         if self.reward_penalty and not config.reward_penalty_weight > 0:
             raise ConfigError(
                 f"{self.name} needs reward_penalty_weight > 0 (its w_S), got "
@@ -97,6 +114,14 @@ VARIANTS: dict[str, Variant] = {
         Variant("std3_c_lin", "contrastive", "linear"),
         Variant("std3_c_adapt", "contrastive", "adaptive"),
         Variant("td3_reward_penalty", "none", "fixed", reward_penalty=True),
+        # Smoothed SAC: the regulariser on SAC's deterministic action tanh(mean).
+        Variant("sac", "none", "fixed", algorithm="sac"),
+        Variant("ssac_s_fix", "supervised", "fixed", algorithm="sac"),
+        Variant("ssac_s_lin", "supervised", "linear", algorithm="sac"),
+        Variant("ssac_s_adapt", "supervised", "adaptive", algorithm="sac"),
+        Variant("ssac_c_fix", "contrastive", "fixed", algorithm="sac"),
+        Variant("ssac_c_lin", "contrastive", "linear", algorithm="sac"),
+        Variant("ssac_c_adapt", "contrastive", "adaptive", algorithm="sac"),
     )
 }
 
@@ -190,14 +215,35 @@ def uses_smoothing(variants: Sequence[Variant]) -> bool:
     return any(v.regularizer != "none" for v in variants)
 
 
+def algorithm_of(variants: Sequence[Variant]) -> str:
+    """The one algorithm `variants` train; TD3 and SAC variants together are an error (they
+    are different programs: train them as two runs)."""
+    algorithms = list(dict.fromkeys(v.algorithm for v in variants))  # in their order
+    if len(algorithms) > 1:
+        by = {a: ", ".join(v.name for v in variants if v.algorithm == a) for a in algorithms}
+        raise ConfigError(
+            "one run trains one algorithm: "
+            + "; ".join(f"{names} train{'s' if ',' not in names else ''} {a.upper()}"
+                        for a, names in by.items())
+            + " (train them as two runs)"
+        )  # fmt: skip
+    return algorithms[0]
+
+
 def with_default_switches(changes: dict[str, Any], variants: Sequence[Variant]) -> dict[str, Any]:
     """`changes` with the static switches defaulted from the variants, unless given:
-    `use_smoothing` (a set of only `td3` compiles plain TD3, no μ(s_{t+1}) pass) and
-    `use_reward_penalty` (compiled only with `td3_reward_penalty`)."""
-    defaults = {
+    `algorithm` (TD3 or SAC, from the variants), `use_smoothing` (a set of only `td3` or
+    `sac` compiles the plain algorithm, no μ(s_{t+1}) pass), `use_reward_penalty` (compiled
+    only with `td3_reward_penalty`) and, for SAC, `policy_delay` = 1 (an actor and α update
+    after every critic update, as SB3's and sbx's SAC)."""
+    algorithm = algorithm_of(variants)
+    defaults: dict[str, Any] = {
+        "algorithm": algorithm,
         "use_smoothing": uses_smoothing(variants),
         "use_reward_penalty": any(v.reward_penalty for v in variants),
     }
+    if algorithm == "sac":
+        defaults["policy_delay"] = 1
     return {**defaults, **changes}
 
 

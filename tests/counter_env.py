@@ -4,7 +4,7 @@ import jax
 import jax.numpy as jnp
 from brax.envs.base import Env, State
 
-import envs
+import std3_jax_envs as envs
 
 
 class CounterEnv(Env):

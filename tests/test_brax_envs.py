@@ -11,8 +11,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-import envs
-from envs.brax_envs import BACKENDS, DEFAULT_BACKENDS, make_brax
+import std3_jax_envs as envs
+from std3_jax_envs.brax_envs import BACKENDS, DEFAULT_BACKENDS, make_brax
 
 BRAX_NAMES = (
     "ant",
@@ -38,7 +38,7 @@ def test_every_brax_name_is_registered() -> None:
     brax_specs = {
         name
         for name in envs.registered_names()
-        if envs.get_spec(name).factory == "envs.brax_envs:make_brax"
+        if envs.get_spec(name).factory == "std3_jax_envs.brax_envs:make_brax"
     }
     assert brax_specs == set(BRAX_NAMES)
     assert set(DEFAULT_BACKENDS) == set(BRAX_NAMES) | {"inverted_pendulum_swingup"}

@@ -300,7 +300,7 @@ def test_the_suites_tiny_flags_train_its_tiny_config():
 
 
 def test_help_lists_every_env_and_variant_and_the_defaults(capsys):
-    import envs
+    import std3_jax_envs as envs
     from std3_jax.variants import VARIANTS
 
     assert train.main(["--help"]) == 0

@@ -14,8 +14,8 @@ import jax
 import pytest
 from _suite import TINY_FLAGS, XDG_CACHE, child_env, run_cli
 
-import envs
 import std3_jax
+import std3_jax_envs as envs
 
 pytestmark = pytest.mark.e2e
 

@@ -5,11 +5,11 @@ import numpy as np
 import pytest
 from counter_env import register_counter_envs
 
-import envs
-from envs.wrappers import FreshAutoResetWrapper
+import std3_jax_envs as envs
 from std3_jax.config import TrainConfig
 from std3_jax.trainer import make_train
 from std3_jax.variants import make_hyperparams
+from std3_jax_envs.wrappers import FreshAutoResetWrapper
 
 
 @pytest.fixture(scope="module", autouse=True)

@@ -7,7 +7,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from envs.highway.agent import (
+from std3_jax_envs.highway.agent import (
     OBS_SIZE,
     RewardConfig,
     SafetyConfig,
@@ -18,9 +18,9 @@ from envs.highway.agent import (
     reward_terms,
     safe_action_box,
 )
-from envs.highway.road import make_straight
-from envs.highway.traffic import ego_neighbours, safe_following_speed
-from envs.highway.vehicle import VehicleConfig
+from std3_jax_envs.highway.road import make_straight
+from std3_jax_envs.highway.traffic import ego_neighbours, safe_following_speed
+from std3_jax_envs.highway.vehicle import VehicleConfig
 
 ROAD = make_straight()
 VCFG = VehicleConfig()

@@ -11,10 +11,10 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
-import envs
-from envs.highway import make_driving, make_overtaking
-from envs.highway.agent import OBS_SIZE
-from envs.highway.road import signed_gap
+import std3_jax_envs as envs
+from std3_jax_envs.highway import make_driving, make_overtaking
+from std3_jax_envs.highway.agent import OBS_SIZE
+from std3_jax_envs.highway.road import signed_gap
 
 TERMS = ("r_F", "r_V", "r_C", "r_R", "r_S")
 INFO = ("requested_action", "executed_action", "safe_low", "safe_high")

@@ -9,8 +9,8 @@ import pytest
 
 pytest.importorskip("PIL")
 
-from envs.highway import make_driving, make_overtaking  # noqa: E402
-from envs.highway.render import (  # noqa: E402
+from std3_jax_envs.highway import make_driving, make_overtaking  # noqa: E402
+from std3_jax_envs.highway.render import (  # noqa: E402
     plot_references,
     render_episode_gif,
     render_overview,

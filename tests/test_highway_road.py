@@ -9,7 +9,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from envs.highway.road import (
+from std3_jax_envs.highway.road import (
     ARC,
     STRAIGHT,
     atan2,

@@ -9,8 +9,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from envs.highway.road import make_stadium
-from envs.highway.traffic import (
+from std3_jax_envs.highway.road import make_stadium
+from std3_jax_envs.highway.traffic import (
     BIG,
     IDMConfig,
     LaneView,
@@ -23,7 +23,7 @@ from envs.highway.traffic import (
     rule_based_target_lane,
     safe_following_speed,
 )
-from envs.highway.vehicle import VehicleConfig
+from std3_jax_envs.highway.vehicle import VehicleConfig
 
 IDM = IDMConfig()
 MOBIL = MOBILConfig()

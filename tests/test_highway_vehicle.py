@@ -10,7 +10,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from envs.highway.vehicle import (
+from std3_jax_envs.highway.vehicle import (
     VehicleConfig,
     VehicleState,
     lateral_control,

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 from gym_parity import gym_episodes, gym_transitions, jax_transitions
 
-import envs
-from envs.pendulum import Pendulum
+import std3_jax_envs as envs
+from std3_jax_envs.pendulum import Pendulum
 
 ATOL = 1e-5
 

@@ -2,7 +2,7 @@
 
 import pytest
 
-import envs
+import std3_jax_envs as envs
 from std3_jax import presets
 
 # SPEC §2 (the paper's Tables 1, 3, 4): steps, γ, buffer, noise (type, σ), (ρ_m, ρ_M).

@@ -1,5 +1,6 @@
 """std3_jax.smoothing, the public regulariser: known values, any policy function under jit
-and vmap, and the TD3 trainer's actor loss built from it, bit for bit, for every variant."""
+and vmap, and the trainer's actor loss built from it, bit for bit, for every variant (TD3's
+and SAC's)."""
 
 import jax
 import jax.numpy as jnp
@@ -9,6 +10,7 @@ import pytest
 from std3_jax import smoothing, trainer
 from std3_jax.buffer import Transition
 from std3_jax.config import TrainConfig
+from std3_jax.networks import squashed_sample
 from std3_jax.variants import (
     REGULARIZER_CONTRASTIVE,
     REGULARIZER_SUPERVISED,
@@ -22,6 +24,9 @@ CONFIG = TrainConfig(
     use_smoothing=True, use_spatial=True, spatial_weight=0.3, use_reward_penalty=True,
     reward_penalty_weight=0.5,
 )  # fmt: skip
+SAC_CONFIG = CONFIG.replace(algorithm="sac", use_reward_penalty=False, reward_penalty_weight=0.0)
+TD3_VARIANTS = [name for name, v in VARIANTS.items() if v.algorithm == "td3"]
+SAC_VARIANTS = [name for name, v in VARIANTS.items() if v.algorithm == "sac"]
 
 
 def test_known_values_of_the_two_regularisers_and_the_weights():
@@ -61,9 +66,8 @@ def test_any_policy_function_under_jit_and_vmap():
     assert smoothing.contrastive(*smoothing.actions_at(policy, params[0], obs, obs), None) == 0
 
 
-@pytest.mark.parametrize("variant", list(VARIANTS))
-def test_the_trainers_actor_loss_is_built_from_the_public_functions(variant):
-    setup = trainer.make_setup(CONFIG)
+def _inputs(config):
+    setup = trainer.make_setup(config)
     keys = jax.random.split(jax.random.PRNGKey(7), 8)
     actor_params = setup.actor.init(keys[0], jnp.zeros((1, 3)))
     critic_params = setup.critic.init(keys[1], jnp.zeros((1, 3)), jnp.zeros((1, 1)))
@@ -75,6 +79,19 @@ def test_the_trainers_actor_loss_is_built_from_the_public_functions(variant):
         terminated=jnp.zeros(4),
         truncated=jnp.zeros(4),
     )
+    return setup, keys, actor_params, critic_params, batch
+
+
+def _penalty(hp, batch, action, next_action, weights):
+    return {
+        int(REGULARIZER_SUPERVISED): smoothing.supervised(batch.action, next_action, weights),
+        int(REGULARIZER_CONTRASTIVE): smoothing.contrastive(action, next_action, weights),
+    }.get(int(hp.regularizer), jnp.float32(0.0))
+
+
+@pytest.mark.parametrize("variant", TD3_VARIANTS)
+def test_the_trainers_actor_loss_is_built_from_the_public_functions(variant):
+    setup, keys, actor_params, critic_params, batch = _inputs(CONFIG)
     hp = make_hyperparams(CONFIG, variant)
     weight = jnp.float32(0.3)
     loss, info = setup.losses.actor_loss(actor_params, critic_params, batch, hp, weight, keys[6])
@@ -85,10 +102,7 @@ def test_the_trainers_actor_loss_is_built_from_the_public_functions(variant):
         setup.actor.apply, actor_params, batch.obs, batch.next_obs
     )
     q_value = jnp.mean(setup.critic.apply(critic_params, batch.obs, action, method="q1"))
-    penalty = {
-        int(REGULARIZER_SUPERVISED): smoothing.supervised(batch.action, next_action, weights),
-        int(REGULARIZER_CONTRASTIVE): smoothing.contrastive(action, next_action, weights),
-    }.get(int(hp.regularizer), jnp.float32(0.0))
+    penalty = _penalty(hp, batch, action, next_action, weights)
     expected = -q_value + weight * penalty
     caps = smoothing.spatial(
         setup.actor.apply, actor_params, batch.obs, action, keys[6], hp.spatial_sigma, weights
@@ -97,3 +111,35 @@ def test_the_trainers_actor_loss_is_built_from_the_public_functions(variant):
     np.testing.assert_array_equal(info.smoothness_penalty, penalty)
     np.testing.assert_array_equal(info.spatial_penalty, caps)
     np.testing.assert_array_equal(loss, expected)
+
+
+@pytest.mark.parametrize("variant", SAC_VARIANTS)
+def test_sacs_actor_loss_adds_the_same_regulariser_on_its_deterministic_action(variant):
+    setup, keys, actor_params, critic_params, batch = _inputs(SAC_CONFIG)
+    hp = make_hyperparams(SAC_CONFIG, variant)
+    weight, alpha = jnp.float32(0.3), jnp.float32(0.2)
+    loss, info = setup.losses.actor_loss(
+        actor_params, critic_params, batch, hp, weight, keys[6], alpha
+    )
+
+    # By hand: E[α log π(a|s) − min Q(s, a)], a ~ π(s), + λ_s R_smooth(μ) + λ_sp CAPS(μ),
+    # μ(s) = tanh(mean(s)) the policy SAC is evaluated with, from std3_jax.smoothing.
+    sample_key, spatial_key = jax.random.split(keys[6])
+    mean, log_std = setup.actor.apply(actor_params, batch.obs, method="distribution")
+    sampled, log_prob = squashed_sample(mean, log_std, sample_key)
+    q = jnp.min(setup.critic.apply(critic_params, batch.obs, sampled), -1)
+    weights = smoothing.roughness_weights(setup.info.action_low, setup.info.action_high)
+    action, next_action = smoothing.actions_at(
+        setup.actor.apply, actor_params, batch.obs, batch.next_obs
+    )
+    penalty = _penalty(hp, batch, action, next_action, weights)
+    caps = smoothing.spatial(
+        setup.actor.apply, actor_params, batch.obs, action, spatial_key, hp.spatial_sigma,
+        weights,
+    )  # fmt: skip
+    expected = jnp.mean(alpha * log_prob - q) + weight * penalty + hp.spatial_weight * caps
+    np.testing.assert_allclose(info.smoothness_penalty, penalty, rtol=1e-6)
+    np.testing.assert_allclose(info.spatial_penalty, caps, rtol=1e-6)
+    np.testing.assert_allclose(info.log_prob, jnp.mean(log_prob), rtol=1e-6)
+    np.testing.assert_allclose(loss, expected, rtol=1e-6)
+    assert (variant == "sac") == (float(penalty) == 0.0)

@@ -7,8 +7,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-import envs
-from envs.brax_envs import default_backend
+import std3_jax_envs as envs
+from std3_jax_envs.brax_envs import default_backend
 
 STEPS = 300
 ZERO, UNIFORM, BANG_BANG, PUMP = range(4)

@@ -62,7 +62,7 @@ def test_the_seven_variants_share_one_compile_of_the_training_chunk():
         traces["chunk"] += 1
         return train.train_chunk(state)
 
-    names = [name for name, v in VARIANTS.items() if not v.reward_penalty]  # Table 2's
+    names = [n for n, v in VARIANTS.items() if v.algorithm == "td3" and not v.reward_penalty]
     assert len(names) == 7
     chunk_fn = jax.jit(jax.vmap(counted_chunk))
     keys = jax.random.split(jax.random.PRNGKey(0), 7)

@@ -269,9 +269,12 @@ def test_the_switches_default_from_the_variants():
     from std3_jax.variants import parse_variants, with_default_switches
 
     plain = with_default_switches({}, parse_variants("td3"))
-    assert plain == {"use_smoothing": False, "use_reward_penalty": False}
+    assert plain == {"algorithm": "td3", "use_smoothing": False, "use_reward_penalty": False}
     both = with_default_switches({}, parse_variants("td3,td3_reward_penalty,std3_s_lin"))
-    assert both == {"use_smoothing": True, "use_reward_penalty": True}
+    assert both == {"algorithm": "td3", "use_smoothing": True, "use_reward_penalty": True}
+    sac = with_default_switches({"policy_delay": 3}, parse_variants("sac,ssac_s_lin"))
+    assert sac == {"algorithm": "sac", "use_smoothing": True, "use_reward_penalty": False,
+                   "policy_delay": 3}  # fmt: skip
     given = with_default_switches({"use_smoothing": True}, parse_variants("td3"))
     assert given["use_smoothing"] is True
 
@@ -280,12 +283,12 @@ def test_highway_penalty_is_the_env_reward_with_w_S_inside_its_weighted_sum():
     """App. A.4 on the highway: td3_reward_penalty with w_S on the plain env stores exactly
     the reward of the env built with that w_S (r_S in the normalised sum, not added on
     top), the same warm-up actions in both; TD3 on the w_S env trains without r_S."""
-    import envs
+    import std3_jax_envs as envs
 
     w = 0.7
     envs.register(
         "highway_overtaking_w_s",
-        envs.EnvSpec("envs.highway.scenarios:make_overtaking", 600, (("w_S", w),)),
+        envs.EnvSpec("std3_jax_envs.highway.scenarios:make_overtaking", 600, (("w_S", w),)),
     )
     tiny = BASE.replace(
         env="highway_overtaking", episode_length=None, warmup_steps=6, total_steps=10

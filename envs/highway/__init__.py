@@ -6,7 +6,7 @@ model, RK4, low-level controllers), `traffic` (IDM, MOBIL, rule-based, neighbour
 `render` (matplotlib pictures, GIFs, reference plots; imported on demand).
 """
 
-from envs.highway.scenarios import (
+from std3_jax_envs.highway.scenarios import (
     HighwayConfig,
     HighwayEnv,
     HighwayState,

@@ -26,9 +26,9 @@ import dataclasses
 import jax
 import jax.numpy as jnp
 
-from envs.highway.road import Road, lane_center, lane_index, lane_occupancy, signed_gap
-from envs.highway.traffic import BIG, Neighbours, leader_over_lanes, safe_following_speed
-from envs.highway.vehicle import VehicleConfig
+from std3_jax_envs.highway.road import Road, lane_center, lane_index, lane_occupancy, signed_gap
+from std3_jax_envs.highway.traffic import BIG, Neighbours, leader_over_lanes, safe_following_speed
+from std3_jax_envs.highway.vehicle import VehicleConfig
 
 OBS_EGO = 8
 OBS_NEIGHBOUR = 5

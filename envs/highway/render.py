@@ -4,7 +4,7 @@ Nothing here is traced. States are `HighwayState` pytrees (device or numpy array
 episode is a `HighwayState` whose leaves have a leading time axis (what `lax.scan` returns).
 Uses matplotlib's object API (`Figure` + Agg canvas), so no pyplot global state.
 
-Run `python -m envs.highway.render --out docs/highway_frame.png` to draw the example frame.
+Run `python -m std3_jax_envs.highway.render --out docs/highway_frame.png` to draw the example frame.
 """
 
 from __future__ import annotations
@@ -18,9 +18,9 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.patches import Polygon
 
-from envs.highway.road import Road
-from envs.highway.scenarios import HighwayEnv, HighwayState
-from envs.highway.traffic import AGENT, CONSTANT, IDM_MOBIL, RULE_BASED
+from std3_jax_envs.highway.road import Road
+from std3_jax_envs.highway.scenarios import HighwayEnv, HighwayState
+from std3_jax_envs.highway.traffic import AGENT, CONSTANT, IDM_MOBIL, RULE_BASED
 
 KIND_COLOURS = {
     AGENT: "#f5c400",  # the agent: yellow, as in the paper's Fig. 1
@@ -255,8 +255,8 @@ def _main() -> None:
     import jax
     import jax.numpy as jnp
 
-    from envs.highway.road import signed_gap
-    from envs.highway.scenarios import make_driving
+    from std3_jax_envs.highway.road import signed_gap
+    from std3_jax_envs.highway.scenarios import make_driving
 
     parser = argparse.ArgumentParser(description="Draw an example highway_driving frame.")
     parser.add_argument("--out", default="docs/highway_frame.png")

@@ -44,9 +44,9 @@ import numpy as np
 from brax.envs.base import Env, State
 from flax import struct
 
-from envs.highway import agent as agent_lib
-from envs.highway import traffic as traffic_lib
-from envs.highway.road import (
+from std3_jax_envs.highway import agent as agent_lib
+from std3_jax_envs.highway import traffic as traffic_lib
+from std3_jax_envs.highway.road import (
     Road,
     heading_at,
     make_stadium,
@@ -57,7 +57,7 @@ from envs.highway.road import (
     wrap_angle,
     wrap_s,
 )
-from envs.highway.traffic import (
+from std3_jax_envs.highway.traffic import (
     AGENT,
     CONSTANT,
     IDM_MOBIL,
@@ -67,7 +67,7 @@ from envs.highway.traffic import (
     RuleConfig,
     TrafficState,
 )
-from envs.highway.vehicle import (
+from std3_jax_envs.highway.vehicle import (
     VehicleConfig,
     VehicleState,
     lateral_slip,

@@ -16,8 +16,8 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from envs.highway.road import Road, lane_index, lane_occupancy, signed_gap
-from envs.highway.vehicle import VehicleConfig, speed_control
+from std3_jax_envs.highway.road import Road, lane_index, lane_occupancy, signed_gap
+from std3_jax_envs.highway.vehicle import VehicleConfig, speed_control
 
 BIG = 1.0e4  # sentinel |Δs| (m) for "no vehicle"; larger than half of any circuit used
 

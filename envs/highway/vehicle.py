@@ -14,7 +14,7 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from envs.highway.road import wrap_angle
+from std3_jax_envs.highway.road import wrap_angle
 
 
 @dataclasses.dataclass(frozen=True)
