@@ -54,3 +54,18 @@ def test_default_run_table(tmp_path):
     assert td3["median_seed_return"] >= -250
     assert c_lin["roughness_mean"] <= 0.3 * td3["roughness_mean"]
     assert abs(c_lin["return_change_pct"]) <= 15
+
+
+@pytest.mark.slow
+def test_sac_learns_pendulum_with_small_nets(tmp_path):
+    """SAC (an actor and α update per step), 3 seeds: the median seed's best evaluation of
+    its deterministic action is near solved (about −150) within 10 000 steps."""
+    config = SMALL_TD3.replace(algorithm="sac", policy_delay=1)
+    experiment.run(
+        experiment.prepare(config, "sac", 3, os.path.join(tmp_path, "sac")),
+        progress=False,
+        make_plots=False,
+    )
+    rows = experiment.read_metrics(os.path.join(tmp_path, "sac", "metrics.csv"))
+    best = sorted(max(r["eval_return"] for r in rows if r["seed"] == s) for s in range(3))
+    assert best[1] > -400, rows

@@ -64,7 +64,8 @@ def test_fingerprint_ignores_total_steps_only():
     assert noise.fingerprint() != base.fingerprint()
     payload = json.dumps(
         {"config": {k: v for k, v in to_dict(base.config).items() if k not in (
-            "total_steps", "num_envs", "updates_per_step", "warmup_actions")},
+            "total_steps", "num_envs", "updates_per_step", "warmup_actions", "algorithm",
+            "init_entropy_coef", "target_entropy")},
          "runs": base.runs, "env": base.env, "state_layout": STATE_LAYOUT},
         sort_keys=True, default=str,
     )  # fmt: skip
