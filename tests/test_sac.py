@@ -143,3 +143,21 @@ def test_a_vmapped_sac_run_set_resumes_bit_for_bit_and_its_policies_act_determin
     action = np.asarray(jax.jit(policy)(obs))
     assert action.shape == (4, 1) and np.all(np.abs(action) <= 2.0)  # pendulum's torque box
     np.testing.assert_array_equal(action, np.asarray(policy(obs)))  # deterministic
+
+
+def test_a_sac_sweep_trains_sac_once_and_each_point_of_its_smoothed_variant(tmp_path, capsys):
+    from std3_jax import evaluate
+
+    out = str(tmp_path / "swept")
+    prepared = experiment.prepare(SAC, "sac,ssac_c_fix", 1, out, sweep={"fix_weight": [0.1, 1.0]})
+    assert prepared.spec.labels == [
+        "sac",
+        "ssac_c_fix[fix_weight=0.1]",
+        "ssac_c_fix[fix_weight=1]",
+    ]
+    result = experiment.run(prepared, progress=False, make_plots=False)
+    assert set(result["variants"]) == set(prepared.spec.labels)
+    with pytest.raises(ConfigError, match="none of the variants sac reads target_noise"):
+        experiment.prepare(SAC, "sac", 1, str(tmp_path / "x"), sweep={"target_noise": [0.1, 0.2]})
+    assert evaluate.main([out, "--variant", "ssac_c_fix[fix_weight=1]", "--episodes", "2"]) == 0
+    assert "ssac_c_fix[fix_weight=1]" in capsys.readouterr().out
