@@ -119,18 +119,26 @@ def sb3_row(torch_threads: int) -> str:
 
 
 def peer(
-    name: str, seeds: int, total_steps: int, *, torch_threads: int | None = None
+    name: str,
+    seeds: int,
+    total_steps: int,
+    *,
+    torch_threads: int | None = None,
+    seed: int | None = None,
 ) -> dict[str, Any]:
     """One peer run in a fresh process of the peers' venv: the worker's row (`wall_s` from
     its agent's creation to the end of training) and `process_wall_s`, the whole process
     (interpreter start and imports included), timed from here as ours is. The worker's
     temporary files (SB3's logger makes a folder per run) go to a folder removed after it.
-    `torch_threads` (SB3 only) names the row `sb3_row(torch_threads)`."""
+    `torch_threads` (SB3 only) names the row `sb3_row(torch_threads)`; `seed` is the
+    worker's `--seed` (its `sbx_sac` mode, `peers_sac.py`'s)."""
     if torch_threads is not None and name != "sb3":
         raise ValueError(f"torch_threads is SB3's, not {name}'s")
     command = [PEERS_PYTHON, PEER_WORKER, name, "--seeds", str(seeds)]
     if torch_threads is not None:
         command += ["--torch-threads", str(torch_threads)]
+    if seed is not None:
+        command += ["--seed", str(seed)]
     with tempfile.TemporaryDirectory(prefix="std3_jax_peer_") as tmp:
         env = _common.subprocess_env(TMPDIR=tmp)
         start = time.perf_counter()

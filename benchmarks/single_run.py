@@ -83,18 +83,31 @@ SETTINGS: dict[str, tuple[list[str], dict[str, str]]] = {
 }
 
 
-def cli_args(variant: str, seeds: int, total_steps: int, eval_every: int, out: str) -> list[str]:
-    """The CLI command line of the measured setup."""
+def cli_args(
+    variant: str, seeds: int, total_steps: int, eval_every: int, out: str, sets: Sequence[str] = ()
+) -> list[str]:
+    """The CLI command line of the measured setup; `sets`: further `--set KEY=VALUE`
+    assignments, after the setup's own (a later one wins)."""
     return [
         "--env", "pendulum", "--variant", variant, "--seeds", str(seeds),
         "--total-steps", str(total_steps), "--eval-every", str(eval_every),
         "--set", "warmup_steps=1000", "--set", "normalize_obs=false",
-        "--set", "normalize_reward=false", "--out", out, "--no-progress",
+        "--set", "normalize_reward=false", *(a for s in sets for a in ("--set", s)),
+        "--out", out, "--no-progress",
     ]  # fmt: skip
 
 
-def measure(setting: str, variant: str, seeds: int, total_steps: int, eval_every: int) -> dict:
-    """One fresh CLI process of `setting`; its wall time and summary.json's timing."""
+def measure(
+    setting: str,
+    variant: str,
+    seeds: int,
+    total_steps: int,
+    eval_every: int,
+    sets: Sequence[str] = (),
+) -> dict:
+    """One fresh CLI process of `setting`; its wall time and summary.json's timing.
+    `sets`: further `--set KEY=VALUE` assignments (`cli_args`); the row's final returns
+    are the last round's, in seed order (one variant per process)."""
     extra_args, extra_env = SETTINGS[setting]
     with tempfile.TemporaryDirectory() as tmp:
         env = _common.subprocess_env(
@@ -103,7 +116,7 @@ def measure(setting: str, variant: str, seeds: int, total_steps: int, eval_every
         out = os.path.join(tmp, "run")
         command = [
             sys.executable, "-m", "std3_jax.train",
-            *cli_args(variant, seeds, total_steps, eval_every, out), *extra_args,
+            *cli_args(variant, seeds, total_steps, eval_every, out, sets), *extra_args,
         ]  # fmt: skip
         start = time.perf_counter()
         result = subprocess.run(command, capture_output=True, text=True, env=env)
