@@ -82,6 +82,28 @@ def make_losses(
             roughness_weights,
         )  # fmt: skip
 
+    def regularized(
+        loss: jax.Array,
+        actor_params: Params,
+        batch: Transition,
+        hp: HyperParams,
+        smoothing_weight: jax.Array,
+        action: jax.Array,
+        next_action: jax.Array | None,
+        key: jax.Array,
+    ) -> tuple[jax.Array, jax.Array, jax.Array]:
+        """`loss` + λ_s R_smooth (if compiled; μ(s_{t+1}) = `next_action`) + λ_sp times the
+        spatial term (if compiled), eq. (6), and the two terms."""
+        penalty = jnp.float32(0.0)
+        if use_smoothing:
+            penalty = smoothness_penalty(batch, hp, action, next_action)
+            loss = loss + smoothing_weight * penalty
+        spatial = jnp.float32(0.0)
+        if use_spatial:
+            spatial = spatial_penalty(actor_params, batch, hp, action, key)
+            loss = loss + hp.spatial_weight * spatial
+        return loss, penalty, spatial
+
     def critic_loss(
         critic_params: Params,
         target_actor_params: Params,
@@ -123,17 +145,11 @@ def make_losses(
                 actor.apply, actor_params, batch.obs, batch.next_obs
             )
         else:
-            action = actor.apply(actor_params, batch.obs)
+            action, next_action = actor.apply(actor_params, batch.obs), None
         q_value = jnp.mean(critic.apply(critic_params, batch.obs, action, method="q1"))
-        loss = -q_value
-        penalty = jnp.float32(0.0)
-        if use_smoothing:
-            penalty = smoothness_penalty(batch, hp, action, next_action)
-            loss = loss + smoothing_weight * penalty
-        spatial = jnp.float32(0.0)
-        if use_spatial:
-            spatial = spatial_penalty(actor_params, batch, hp, action, key)
-            loss = loss + hp.spatial_weight * spatial
+        loss, penalty, spatial = regularized(
+            -q_value, actor_params, batch, hp, smoothing_weight, action, next_action, key
+        )
         return loss, ActorLossInfo(q_value, penalty, spatial)
 
     def sac_critic_loss(
@@ -182,14 +198,9 @@ def make_losses(
         loss = jnp.mean(entropy_coef * log_prob - q)
         deterministic = jnp.tanh(mean)
         action, next_action = deterministic[:size], deterministic[size:]
-        penalty = jnp.float32(0.0)
-        if use_smoothing:
-            penalty = smoothness_penalty(batch, hp, action, next_action)
-            loss = loss + smoothing_weight * penalty
-        spatial = jnp.float32(0.0)
-        if use_spatial:
-            spatial = spatial_penalty(actor_params, batch, hp, action, spatial_key)
-            loss = loss + hp.spatial_weight * spatial
+        loss, penalty, spatial = regularized(
+            loss, actor_params, batch, hp, smoothing_weight, action, next_action, spatial_key
+        )
         return loss, ActorLossInfo(q_value, penalty, spatial, mean_log_prob)
 
     if algorithm == "sac":
