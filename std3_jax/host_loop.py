@@ -58,6 +58,7 @@ Hook = Callable[[RoundReport], None]
 def metrics_rows(spec: RunSpec, step: int, metrics: RoundMetrics) -> list[dict[str, Any]]:
     """One metrics.csv row per run of the spec."""
     ev, tr = metrics.eval, metrics.train
+    sac = {} if tr.entropy_coef is None else {"entropy_coef": tr.entropy_coef}
     return [
         {
             "step": step,
@@ -70,6 +71,7 @@ def metrics_rows(spec: RunSpec, step: int, metrics: RoundMetrics) -> list[dict[s
             "eval_fft_smoothness": float(ev.fft_smoothness[i]),
             "critic_loss": float(tr.critic_loss[i]),
             "actor_loss": float(tr.actor_loss[i]),
+            **{name: float(values[i]) for name, values in sac.items()},  # SAC's α
         }
         for i, record in enumerate(spec.metric_keys())
     ]
@@ -157,6 +159,7 @@ TENSORBOARD_SCALARS = (
     "smoothing_weight",
     "critic_loss",
     "actor_loss",
+    "entropy_coef",  # SAC runs only
 )
 
 
@@ -178,7 +181,8 @@ def tensorboard_hook(log_dir: str, spec: RunSpec) -> tuple[Hook, Callable[[], No
         for row in report.rows:
             writer = writers[(sweep.row_label(row, swept), row["seed"])]
             for key in TENSORBOARD_SCALARS:
-                writer.add_scalar(key, row[key], report.step)
+                if key in row:
+                    writer.add_scalar(key, row[key], report.step)
         for writer in writers.values():
             writer.flush()
 

@@ -188,8 +188,10 @@ class RunSpec:
         ]
 
     def metrics_header(self) -> list[str]:
-        """metrics.csv's columns: the step, each run's key columns, the metrics."""
-        return ["step", *self.metric_keys()[0], *METRIC_COLUMNS[3:]]
+        """metrics.csv's columns: the step, each run's key columns, the metrics (and SAC's
+        temperature α, `entropy_coef`, for a SAC run)."""
+        sac = ["entropy_coef"] if self.config.algorithm == "sac" else []
+        return ["step", *self.metric_keys()[0], *METRIC_COLUMNS[3:], *sac]
 
     def run_configs(self) -> list[TrainConfig]:
         """The config of each run on the run axis, in order."""

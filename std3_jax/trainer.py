@@ -114,6 +114,7 @@ class ChunkMetrics(NamedTuple):
     spatial_penalty: jax.Array  # CAPS spatial term (0 unless use_spatial)
     smoothing_weight: jax.Array  # λ_s of the chunk's last actor update
     nonfinite: jax.Array  # True if any loss in the chunk was NaN/inf
+    entropy_coef: jax.Array | None = None  # SAC's α at the chunk's end; None for TD3
 
 
 class EvalMetrics(NamedTuple):
@@ -652,6 +653,7 @@ def train_chunk(setup: TrainSetup, state: TrainState) -> tuple[TrainState, Chunk
         spatial_penalty=jnp.mean(per_step.spatial_penalty),
         smoothing_weight=per_step.smoothing_weight[-1],
         nonfinite=jnp.any(per_step.nonfinite),
+        entropy_coef=entropy_coef(state) if setup.is_sac else None,
     )
 
 

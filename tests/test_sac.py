@@ -129,6 +129,9 @@ def test_a_vmapped_sac_run_set_resumes_bit_for_bit_and_its_policies_act_determin
     rows = experiment.read_metrics(full + "/metrics.csv")
     assert rows == experiment.read_metrics(stopped + "/metrics.csv")  # α restored, not reset
     assert len(rows) == 2 * 3 * 2 and all(np.isfinite(r["eval_return"]) for r in rows)
+    # SAC's α in metrics.csv: from 1 (init_entropy_coef), learned by each run on its own
+    alphas = [r["entropy_coef"] for r in rows]
+    assert all(0 < a < 1 for a in alphas) and len(set(alphas)) == len(alphas)
     summary = result["variants"]
     base, mine = summary["sac"]["roughness_mean"], summary["ssac_c_lin"]["roughness_mean"]
     assert summary["sac"]["roughness_change_pct"] == 0.0  # % vs SAC, its own baseline

@@ -42,8 +42,9 @@ def test_every_run_gets_its_scalars_at_each_evaluation(tmp_path):
     )
     rows = experiment.read_metrics(os.path.join(out, "metrics.csv"))
     assert sorted(os.listdir(board)) == ["std3_c_fix", "td3"]
+    td3_scalars = [k for k in TENSORBOARD_SCALARS if k != "entropy_coef"]  # SAC's α: SAC only
     for row in rows:
         scalars = _scalars(os.path.join(board, row["variant"], f"seed_{row['seed']}"))
-        for key in TENSORBOARD_SCALARS:
+        for key in td3_scalars:
             assert scalars[(key, row["step"])] == pytest.approx(row[key], rel=1e-6), key
-    assert len(_scalars(os.path.join(board, "td3", "seed_1"))) == 2 * len(TENSORBOARD_SCALARS)
+    assert len(_scalars(os.path.join(board, "td3", "seed_1"))) == 2 * len(td3_scalars)
