@@ -72,7 +72,8 @@ def test_a_run_trained_on_two_devices_opens_in_a_process_with_another_count(
     """conftest.py gives *this* process 2 devices; the subprocesses get none of its
     settings (`child_env` drops every JAX_/XLA_ variable)."""
     code = f"""
-import jax, numpy as np, envs, std3_jax
+import jax, numpy as np, std3_jax
+import std3_jax_envs as envs
 assert len(jax.devices()) != 2, jax.devices()
 print("devices", len(jax.devices()))
 policy = jax.jit(std3_jax.load_policy({finished_run!r}, variant="std3_c_adapt", seed=1))

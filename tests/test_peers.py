@@ -218,18 +218,20 @@ def test_a_peer_is_timed_as_a_whole_process_as_ours_is(monkeypatch, tmp_path):
     """peer() keeps the worker's own wall time (agent creation to the end of training) and
     adds the process's, imports included, timed from the parent; the ratios then give both,
     and --pool takes process_wall over the passes that have it."""
-    worker = tmp_path / "worker.py"  # a peer that imports for 0.4 s, then trains for 0.1 s
+    worker = tmp_path / "worker.py"  # a peer whose own clock says it trained for 0.1 s
     row = {"peer": "rejax", "seeds": 1, "wall_s": 0.1, "steady_env_steps_per_s": 100.0}
     worker.write_text(
-        "import json, os, tempfile, time\ntime.sleep(0.4)\n"
+        "import json, os, tempfile\n"
         "os.makedirs(os.path.join(tempfile.gettempdir(), 'SB3-log'))\n"  # as SB3's logger does
         f"print(json.dumps({{**{row!r}, 'tmp': tempfile.gettempdir()}}))\n"
     )
     monkeypatch.setattr(peers, "PEERS_PYTHON", sys.executable)
     monkeypatch.setattr(peers, "PEER_WORKER", str(worker))
+    clock = iter([100.0, 100.5])  # the parent's clock around the worker's whole process
+    monkeypatch.setattr(peers.time, "perf_counter", lambda: next(clock))
     measured = peers.peer("rejax", 1, 100)
     assert not os.path.exists(measured.pop("tmp"))  # the worker's temporary files are gone
-    assert measured["wall_s"] == 0.1 and measured["process_wall_s"] >= 0.4  # the "imports"
+    assert measured["wall_s"] == 0.1 and measured["process_wall_s"] == 0.5
     ours = {**_row("std3-jax td3", 1), "process_wall_s": 10.0}
     theirs = {**_row("rejax", 1), "wall_s": 12.0, "process_wall_s": 15.0}
     assert peers.paired(ours, theirs) == {"wall": 1.2, "steady": 1.0, "process_wall": 1.5}

@@ -18,8 +18,8 @@ USER_ENVS = os.path.join(os.path.dirname(os.path.abspath(__file__)), "user_envs"
 FLAGS = cli_flags(episode_length=40)  # TINY's budget on the drift env
 
 
-def _env(with_user_envs: bool = True) -> dict[str, str]:
-    env = child_env(devices=1)
+def _env(with_user_envs: bool = True, devices: int = 2) -> dict[str, str]:
+    env = child_env(devices=devices)
     if with_user_envs:
         env["PYTHONPATH"] = os.pathsep.join([USER_ENVS, env["PYTHONPATH"]])
     return env
@@ -36,11 +36,12 @@ def _run(args: list[str], *, module: str = "std3_jax.train", with_user_envs: boo
 
 
 def _python(code: str, with_user_envs: bool = True) -> subprocess.CompletedProcess:
+    """`code` in a fresh plain `python` of one device (the CLI's runs train on two)."""
     return subprocess.run(
         [sys.executable, "-c", code],
         capture_output=True,
         text=True,
-        env=_env(with_user_envs),
+        env=_env(with_user_envs, devices=1),
         cwd=REPO,
         timeout=600,
     )
@@ -64,9 +65,12 @@ def test_an_env_by_import_path_trains_resumes_evaluates_and_loads_anywhere(tmp_p
     )
     assert evaluated.returncode == 0, evaluated.stderr
     assert "std3_c_lin" in evaluated.stdout
-    # The policy is an MLP: it loads where the env's package does not even import.
+    # The policy is an MLP: it loads where the env's package does not even import, in a
+    # process with another device count than the CLI that trained it.
+    with open(os.path.join(out, "run.log")) as f:
+        assert "2 of 2 devices" in f.read()
     code = (
-        "import numpy as np, std3_jax; "
+        "import jax, numpy as np, std3_jax; assert len(jax.devices()) == 1; "
         f"p = std3_jax.load_policy({out!r}, 'td3'); "
         "a = np.asarray(p(np.zeros(2, np.float32))); "
         "assert a.shape == (1,) and abs(float(a[0])) <= 0.5, a; print('ok')"
