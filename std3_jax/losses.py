@@ -63,25 +63,6 @@ def make_losses(
       use_spatial: compute the CAPS spatial term.
     """
 
-    def smoothness_penalty(
-        batch: Transition, hp: HyperParams, action: jax.Array, next_action: jax.Array
-    ) -> jax.Array:
-        """R_smooth of the run's regulariser (selected by the traced `hp.regularizer`):
-        E[ρ(a_t, μ(s_{t+1}))] (supervised) or E[ρ(μ(s_t), μ(s_{t+1}))] (contrastive)."""
-        supervised = smoothing.supervised(batch.action, next_action, roughness_weights)
-        contrastive = smoothing.contrastive(action, next_action, roughness_weights)
-        is_supervised = (hp.regularizer == REGULARIZER_SUPERVISED).astype(jnp.float32)
-        is_contrastive = (hp.regularizer == REGULARIZER_CONTRASTIVE).astype(jnp.float32)
-        return is_supervised * supervised + is_contrastive * contrastive
-
-    def spatial_penalty(
-        actor_params: Params, batch: Transition, hp: HyperParams, action: jax.Array, key: jax.Array
-    ) -> jax.Array:
-        return smoothing.spatial(
-            actor.apply, actor_params, batch.obs, action, key, hp.spatial_sigma,
-            roughness_weights,
-        )  # fmt: skip
-
     def regularized(
         loss: jax.Array,
         actor_params: Params,
@@ -92,17 +73,36 @@ def make_losses(
         next_action: jax.Array | None,
         key: jax.Array,
     ) -> tuple[jax.Array, jax.Array, jax.Array]:
-        """`loss` + λ_s R_smooth (if compiled; μ(s_{t+1}) = `next_action`) + λ_sp times the
-        spatial term (if compiled), eq. (6), and the two terms."""
+        """`loss` + λ_s R_smooth + λ_sp times the CAPS spatial term, each if compiled
+        (eq. 6), and the two terms. R_smooth is the run's regulariser, selected by the traced
+        `hp.regularizer`: E[ρ(a_t, μ(s_{t+1}))] (supervised) or E[ρ(μ(s_t), μ(s_{t+1}))]
+        (contrastive), μ(s_t) = `action`, μ(s_{t+1}) = `next_action`."""
         penalty = jnp.float32(0.0)
         if use_smoothing:
-            penalty = smoothness_penalty(batch, hp, action, next_action)
+            supervised = smoothing.supervised(batch.action, next_action, roughness_weights)
+            contrastive = smoothing.contrastive(action, next_action, roughness_weights)
+            is_supervised = (hp.regularizer == REGULARIZER_SUPERVISED).astype(jnp.float32)
+            is_contrastive = (hp.regularizer == REGULARIZER_CONTRASTIVE).astype(jnp.float32)
+            penalty = is_supervised * supervised + is_contrastive * contrastive
             loss = loss + smoothing_weight * penalty
         spatial = jnp.float32(0.0)
         if use_spatial:
-            spatial = spatial_penalty(actor_params, batch, hp, action, key)
+            spatial = smoothing.spatial(
+                actor.apply, actor_params, batch.obs, action, key, hp.spatial_sigma,
+                roughness_weights,
+            )  # fmt: skip
             loss = loss + hp.spatial_weight * spatial
         return loss, penalty, spatial
+
+    def twin_td_loss(
+        critic_params: Params, batch: Transition, target: jax.Array
+    ) -> tuple[jax.Array, jax.Array]:
+        """Σ_i E[(Q_i(s_t, a_t) − y_t)²] of the twin critics with `target` y_t held fixed,
+        and the mean Q."""
+        target = jax.lax.stop_gradient(target)
+        q = critic.apply(critic_params, batch.obs, batch.action)
+        chex.assert_shape(q, (*batch.reward.shape, 2))
+        return jnp.sum(jnp.mean(jnp.square(q - target[:, None]), axis=0)), jnp.mean(q)
 
     def critic_loss(
         critic_params: Params,
@@ -111,7 +111,6 @@ def make_losses(
         batch: Transition,
         hp: HyperParams,
         key: jax.Array,
-        entropy_coef: jax.Array | None = None,
     ) -> tuple[jax.Array, jax.Array]:
         """L_Q = Σ_i E[(Q_i(s_t, a_t) − y_t)²], y_t = r_t + γ(1 − term) min_j Q'_j(s', ã')."""
         noise = hp.target_noise * jax.random.normal(key, batch.action.shape)
@@ -119,11 +118,7 @@ def make_losses(
         next_action = jnp.clip(actor.apply(target_actor_params, batch.next_obs) + noise, -1, 1)
         next_q = jnp.min(critic.apply(target_critic_params, batch.next_obs, next_action), -1)
         target = batch.reward + hp.gamma * (1.0 - batch.terminated) * next_q
-        target = jax.lax.stop_gradient(target)
-        q = critic.apply(critic_params, batch.obs, batch.action)
-        chex.assert_shape(q, (*batch.reward.shape, 2))
-        loss = jnp.sum(jnp.mean(jnp.square(q - target[:, None]), axis=0))
-        return loss, jnp.mean(q)
+        return twin_td_loss(critic_params, batch, target)
 
     def actor_loss(
         actor_params: Params,
@@ -132,7 +127,6 @@ def make_losses(
         hp: HyperParams,
         smoothing_weight: jax.Array,
         key: jax.Array,
-        entropy_coef: jax.Array | None = None,
     ) -> tuple[jax.Array, ActorLossInfo]:
         """L_μ,smooth = −E[Q₁(s, μ(s))] + λ_s R_smooth, eq. (6).
 
@@ -168,11 +162,8 @@ def make_losses(
         next_q = jnp.min(critic.apply(target_critic_params, batch.next_obs, next_action), -1)
         next_value = next_q - entropy_coef * next_log_prob
         target = batch.reward + hp.gamma * (1.0 - batch.terminated) * next_value
-        target = jax.lax.stop_gradient(target)
-        q = critic.apply(critic_params, batch.obs, batch.action)
-        chex.assert_shape(q, (*batch.reward.shape, 2))
-        loss = 0.5 * jnp.sum(jnp.mean(jnp.square(q - target[:, None]), axis=0))
-        return loss, jnp.mean(q)
+        loss, q_mean = twin_td_loss(critic_params, batch, target)
+        return 0.5 * loss, q_mean
 
     def sac_actor_loss(
         actor_params: Params,

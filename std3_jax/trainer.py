@@ -152,11 +152,16 @@ class TrainSetup:
     critic_optimizer: optax.GradientTransformation
     losses: Losses
     entropy_optimizer: optax.GradientTransformation | None = None  # SAC's α (log α's Adam)
-    target_entropy: float = 0.0  # SAC's H̄ (`config.target_entropy`, by default −|A|)
 
     @property
     def is_sac(self) -> bool:
         return self.config.algorithm == "sac"
+
+    @property
+    def target_entropy(self) -> float:
+        """SAC's H̄: `config.target_entropy`, by default −|A|."""
+        target = self.config.target_entropy
+        return -float(self.info.action_size) if target is None else target
 
 
 class Trainer(NamedTuple):
@@ -209,9 +214,6 @@ def make_setup(config: TrainConfig) -> TrainSetup:
             use_smoothing=config.use_smoothing,
             use_spatial=config.use_spatial,
             algorithm=config.algorithm,
-        ),
-        target_entropy=(
-            -float(info.action_size) if config.target_entropy is None else config.target_entropy
         ),
     )
 
