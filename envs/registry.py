@@ -152,10 +152,9 @@ def get_spec(name: str) -> EnvSpec:
 
 
 def factory_path(name: str) -> str | None:
-    """The import path "module:qualname" of a user env's factory, if a fresh process can
-    import it (a module-level function or class outside `__main__`); None otherwise."""
-    if is_import_path(name):
-        return name
+    """The import path "module:qualname" of a registered user env's factory, if a fresh
+    process can import it (a module-level function or class outside `__main__`); None
+    otherwise, and for an env named by its import path (the name says it)."""
     spec = _REGISTRY.get(name)
     if spec is None or not spec.user:
         return None

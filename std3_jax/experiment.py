@@ -141,7 +141,7 @@ def make_spec(
         "episode_length": info.episode_length,
     }
     factory = factory_path(config.env)
-    if factory is not None and factory != config.env:  # a registered user env: how to find it
+    if factory is not None:  # a registered user env: how a fresh process finds it
         env["factory"] = factory
     seed_range = tuple(range(first_seed, first_seed + seeds))
     return RunSpec(config, parsed, seed_range, env, grid, exact=exact, retention=retention)

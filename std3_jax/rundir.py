@@ -251,9 +251,8 @@ def spec_from_json(meta: Any, source: str = CONFIG_FILE) -> RunSpec:
         if version == 0:
             values = _migrate_v0(values, variants)
         config = from_dict(values)
-        for variant in variants:  # each trains the config's algorithm
-            if variant.algorithm != config.algorithm:
-                variant.apply(config)  # the error that says so
+        for variant in variants:
+            variant.check_algorithm(config)
     except (ConfigError, TypeError, ValueError) as err:
         raise RunDirError(f"{source}: {err}") from None
     seeds = meta["seeds"]

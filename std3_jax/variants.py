@@ -87,14 +87,18 @@ class Variant:
             return not self.reward_penalty
         return self.regularizer == "none" or key not in _SCHEDULE_KEYS[self.schedule]
 
-    def apply(self, config: TrainConfig) -> TrainConfig:
-        """`config` with this variant's fields set (and validated)."""
+    def check_algorithm(self, config: TrainConfig) -> None:
+        """A ConfigError unless `config` trains this variant's algorithm."""
         if config.algorithm != self.algorithm:
             raise ConfigError(
                 f"{self.name} trains {self.algorithm.upper()}, but the config's algorithm is "
                 f"{config.algorithm!r}; one run trains one algorithm (the CLI sets it from "
                 f"--variant; in Python, config.replace(algorithm={self.algorithm!r}))"
             )
+
+    def apply(self, config: TrainConfig) -> TrainConfig:
+        """`config` with this variant's fields set (and validated)."""
+        self.check_algorithm(config)
         if self.reward_penalty and not config.reward_penalty_weight > 0:
             raise ConfigError(
                 f"{self.name} needs reward_penalty_weight > 0 (its w_S), got "
