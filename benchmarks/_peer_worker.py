@@ -28,6 +28,21 @@ WARMUP = 1000
 STEADY_FROM = 2000  # sbx/SB3: the steady rate is timed from this step on (after compiles)
 
 
+def sb3_setup() -> dict:
+    """The arguments every SB3-style agent of the setup takes alike (sbx's and SB3's TD3,
+    sbx's SAC); a fresh dict each time, since SB3 adds keys to its policy_kwargs."""
+    return dict(
+        buffer_size=200_000,
+        learning_starts=WARMUP,
+        batch_size=100,
+        tau=0.005,
+        gamma=0.98,
+        train_freq=1,
+        gradient_steps=1,
+        policy_kwargs={"net_arch": [400, 300]},
+    )
+
+
 def rejax_run(seeds: int, total_steps: int) -> dict:
     import flax.linen as nn
     import jax
@@ -140,18 +155,11 @@ def sb3_like_run(library: str, total_steps: int, torch_threads: int) -> dict:
         "MlpPolicy",
         env,
         learning_rate=1e-3,
-        buffer_size=200_000,
-        learning_starts=WARMUP,
-        batch_size=100,
-        tau=0.005,
-        gamma=0.98,
-        train_freq=1,
-        gradient_steps=1,
+        **sb3_setup(),
         policy_delay=2,
         target_policy_noise=0.2,
         target_noise_clip=0.5,
         action_noise=NormalActionNoise(np.zeros(1), 0.1 * np.ones(1)),
-        policy_kwargs={"net_arch": [400, 300]},
         seed=0,
         device="cpu",
     )
@@ -183,17 +191,10 @@ def sbx_sac_run(seed: int, total_steps: int) -> dict:
     sac_kwargs = dict(
         learning_rate=1e-3,  # the actor's and, in sbx, the entropy coefficient's Adam
         qf_learning_rate=1e-3,  # the critics' (None would also mean learning_rate)
-        buffer_size=200_000,
-        learning_starts=WARMUP,
-        batch_size=100,
-        tau=0.005,
-        gamma=0.98,
-        train_freq=1,
-        gradient_steps=1,
+        **sb3_setup(),
         policy_delay=1,
         ent_coef="auto_1.0",
         target_entropy=-float(np.prod(env.action_space.shape)),  # −|A|, "auto"'s value
-        policy_kwargs={"net_arch": [400, 300]},
         seed=seed,
     )
     model = SAC("MlpPolicy", env, **sac_kwargs)
