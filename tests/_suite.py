@@ -110,12 +110,36 @@ def once_per_session(tmp_path_factory, name: str, build: Callable[[str], None]) 
     return str(path)
 
 
+# The optimisation level the suite compiles at. Most of a cold suite is XLA compiling its
+# tiny programs, each run once or twice (2 100 of its 2 600 s of compile-or-load on the 2-core
+# box), and level 0 compiles a tiny run 2.8× faster at the same speed of training. What the
+# tests compare (resume, vmap, device counts, processes, revisions) is compiled at the same
+# level on both sides, so every guarantee holds as at XLA's default; the tests of the CLI's
+# own XLA flags (tests/test_runtime.py) start their processes without these and compile as
+# a user's run does. `STD3_TEST_XLA_FLAGS=` (empty) runs the whole suite at XLA's default.
+SUITE_XLA_FLAGS = os.environ.get("STD3_TEST_XLA_FLAGS", "--xla_backend_optimization_level=0")
+
+
+def suite_xla_flags(flags: str | None) -> str:
+    """`flags` (an `XLA_FLAGS` value or None) with the suite's optimisation level first."""
+    return " ".join(part for part in (SUITE_XLA_FLAGS, flags) if part)
+
+
+def at_xla_default_level(flags: str | None) -> str:
+    """`flags` without the suite's `SUITE_XLA_FLAGS`: a process that compiles as users' do."""
+    suite = set(SUITE_XLA_FLAGS.split())
+    return " ".join(flag for flag in (flags or "").split() if flag not in suite)
+
+
 def child_env(devices: int | None = None, cache: str = XDG_CACHE, **extra: str) -> dict[str, str]:
-    """A fresh process's environment: this one's without its JAX_/XLA_ settings, the repository
-    on PYTHONPATH, `cache` as XDG_CACHE_HOME and, unless None, `devices` host devices."""
+    """A fresh process's environment: this one's without its JAX_/XLA_ settings, the suite's
+    `SUITE_XLA_FLAGS`, the repository on PYTHONPATH, `cache` as XDG_CACHE_HOME and, unless
+    None, `devices` host devices."""
     from benchmarks._common import subprocess_env
 
     env = subprocess_env(XDG_CACHE_HOME=cache, PYTHONPATH=REPO, **extra)
+    if SUITE_XLA_FLAGS:
+        env["XLA_FLAGS"] = SUITE_XLA_FLAGS
     if devices is not None:
         env["JAX_NUM_CPU_DEVICES"] = str(devices)
     return env

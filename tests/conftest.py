@@ -15,14 +15,6 @@ os.environ.setdefault("XLA_PYTHON_CLIENT_PREALLOCATE", "false")
 
 import jax  # noqa: E402
 import pytest  # noqa: E402
-
-from std3_jax import runtime  # noqa: E402
-
-# The CLI's XLA:CPU options for every in-process test, before any test starts the backend:
-# else they would hold in a worker only if a CLI test ran first in it, and a run's last bits
-# (a borderline learning check among them) would depend on which tests shared its worker.
-runtime.use_xla_cpu_flags()
-
 from _suite import (  # noqa: E402
     COMPILE_CACHE,
     TINY,
@@ -31,7 +23,17 @@ from _suite import (  # noqa: E402
     child_env,
     link_xdg_cache,
     once_per_session,
+    suite_xla_flags,
 )
+
+from std3_jax import runtime  # noqa: E402
+
+# The suite's optimisation level (tests/_suite.py) and the CLI's XLA:CPU options for every
+# in-process test, before any test starts the backend: else the CLI's would hold in a worker
+# only if a CLI test ran first in it, and a run's last bits (a borderline learning check
+# among them) would depend on which tests shared its worker.
+os.environ["XLA_FLAGS"] = suite_xla_flags(os.environ.get("XLA_FLAGS"))
+runtime.use_xla_cpu_flags()
 
 # The suite's compile-cache options: every program, however quick to compile, is kept.
 _SUITE_OPTIONS = {

@@ -10,16 +10,14 @@ import sys
 
 import numpy as np
 import pytest
-from _suite import TINY_FLAGS, XDG_CACHE
+from _suite import TINY_FLAGS, XDG_CACHE, child_env
 
-from benchmarks._common import subprocess_env
 from std3_jax import train
 from std3_jax.errors import RunDirError
 from std3_jax.metrics_file import check_metrics
 from std3_jax.rundir import RunDir
 
 RUNDIR = 3
-REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 TINY = TINY_FLAGS
 HEADER = ["step", "variant", "seed", "eval_return"]
 RUNS = [("td3", 0), ("td3", 1)]
@@ -203,7 +201,7 @@ def test_a_garbage_newest_checkpoint_is_set_aside_in_one_line(run, finished):
         [sys.executable, "-m", "std3_jax.train", "--resume", run, "--no-progress"],
         capture_output=True,
         text=True,
-        env=subprocess_env(PYTHONPATH=REPO, XDG_CACHE_HOME=XDG_CACHE),
+        env=child_env(cache=XDG_CACHE),
         timeout=600,
     )
     assert result.returncode == 0, result.stderr
@@ -243,7 +241,7 @@ def _cli_with_file_limit(args: list[str], kib: int | None, cache: str):
         ["bash", "-c", f'{limit}exec "$@"', "bash", sys.executable, "-m", "std3_jax.train", *args],
         capture_output=True,
         text=True,
-        env=subprocess_env(PYTHONPATH=REPO, XDG_CACHE_HOME=cache),
+        env=child_env(cache=cache),
         timeout=600,
     )
 

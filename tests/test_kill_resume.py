@@ -10,10 +10,8 @@ import sys
 import time
 
 import pytest
+from _suite import child_env
 
-from benchmarks._common import subprocess_env
-
-REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 ARGS = [
     "--total-steps", "1500", "--eval-every", "100", "--set", "warmup_steps=500",
     "--set", "eval_episodes=2", "--set", "batch_size=32", "--set", "buffer_size=2000",
@@ -29,7 +27,7 @@ def _cli(args: list[str], cache: str) -> subprocess.Popen:
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
-        env=subprocess_env(PYTHONPATH=REPO, XDG_CACHE_HOME=cache),
+        env=child_env(cache=cache),
     )
 
 

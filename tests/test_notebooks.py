@@ -12,7 +12,7 @@ import os
 import nbclient  # the dev extra installs both: a missing one fails rather than skips
 import nbformat
 import pytest
-from _suite import COMPILE_CACHE
+from _suite import COMPILE_CACHE, at_xla_default_level
 
 NOTEBOOKS = os.path.join(os.path.dirname(__file__), "..", "notebooks")
 SMALL_BUDGETS = {
@@ -69,11 +69,16 @@ def test_notebook_runs_top_to_bottom(name, tmp_path):
     book.cells.insert(index + 1, injected)
     # The kernel is a fresh process (no device count forced, matplotlib's inline backend),
     # working in tmp_path: the notebook's relative run directory lands there. It compiles
-    # into the suite's cache (a notebook sets none of its own).
+    # into the suite's cache (a notebook sets none of its own), at XLA's default level: the
+    # notebooks train for longer than the suite's tiny runs, where level 0's code is slower
+    # than its compile is quicker.
     client = nbclient.NotebookClient(
         book, timeout=600, kernel_name="python3", resources={"metadata": {"path": str(tmp_path)}}
     )
-    client.execute(env={**os.environ, "JAX_COMPILATION_CACHE_DIR": COMPILE_CACHE})
+    xla_flags = at_xla_default_level(os.environ.get("XLA_FLAGS"))
+    client.execute(
+        env={**os.environ, "JAX_COMPILATION_CACHE_DIR": COMPILE_CACHE, "XLA_FLAGS": xla_flags}
+    )
     if any("RUN_DIR" in c.source for c in book.cells):  # 05 trains its own agent: no run dir
         assert (tmp_path / "runs").is_dir()
     images = [

@@ -9,7 +9,7 @@ import subprocess
 import sys
 
 import pytest
-from _suite import COMPILE_CACHE, TINY, TINY_BUDGET
+from _suite import COMPILE_CACHE, TINY, TINY_BUDGET, suite_xla_flags
 
 from benchmarks._common import subprocess_env
 from std3_jax import experiment
@@ -25,8 +25,11 @@ def _python_api_snippet() -> str:
     return re.search(r"```python\n(.*?)```", section, re.S).group(1)
 
 
-# The snippets' processes compile into the suite's cache (they set none of their own).
-SNIPPET_ENV = dict(PYTHONPATH=REPO, JAX_COMPILATION_CACHE_DIR=COMPILE_CACHE)
+# The snippets' processes compile into the suite's cache (they set none of their own), at the
+# suite's optimisation level.
+SNIPPET_ENV = dict(
+    PYTHONPATH=REPO, JAX_COMPILATION_CACHE_DIR=COMPILE_CACHE, XLA_FLAGS=suite_xla_flags(None)
+)
 
 
 @pytest.fixture(scope="module")

@@ -67,8 +67,12 @@ def test_env_step_stores_the_penalised_reward():
         s_on, s_off = step_on(s_on, action), step_off(s_off, action)
         r_on = float(s_on.buffer.data.reward[position])
         r_off = float(s_off.buffer.data.reward[position])
-        # The same env step: the env reward is what use_reward_penalty=False stores.
-        assert r_off == float(s_off.env_state.reward) == float(s_on.env_state.reward)
+        # The same env step: the env reward is what use_reward_penalty=False stores (to the
+        # last bit at XLA's default level; at the suite's level 0 the buffer's copy may be
+        # computed in a fusion of its own, an ulp apart).
+        env_reward = float(s_off.env_state.reward)
+        assert env_reward == float(s_on.env_state.reward)
+        np.testing.assert_allclose(r_off, env_reward, rtol=1e-6, atol=0)
         penalty = 0.0 if first else -_rho_norm_pendulum(prev, a)
         np.testing.assert_allclose(r_on, r_off + w * penalty, rtol=1e-6, atol=1e-7)
         if not first:
