@@ -182,16 +182,16 @@ def test_a_second_interrupt_exits_at_once_and_the_run_still_resumes(tmp_path, ca
         assert len(f.readlines()) == 1 + 2 * 2  # header + 2 chunks × 2 runs
 
 
-def _wait_until_it_catches(pid: int, signum: int) -> None:
-    """Until process `pid` has a handler for `signum` (its SigCgt mask in /proc)."""
-    deadline = time.time() + 60
-    while time.time() < deadline:
-        with open(f"/proc/{pid}/status") as f:
+def _wait_until_it_catches(process: subprocess.Popen, signum: int) -> None:
+    """Until `process` has a handler for `signum` (its SigCgt mask in /proc); an error if it
+    ends first. No clock: a slow machine only waits longer."""
+    while process.poll() is None:
+        with open(f"/proc/{process.pid}/status") as f:
             caught = next(line for line in f if line.startswith("SigCgt:"))
         if int(caught.split()[1], 16) & (1 << (signum - 1)):
             return
         time.sleep(0.005)
-    raise AssertionError(f"process {pid} never caught signal {signum}")
+    raise AssertionError(f"process {process.pid} ended before it caught signal {signum}")
 
 
 @pytest.mark.parametrize("name", ["SIGINT", "SIGTERM"])
@@ -203,7 +203,7 @@ def test_a_signal_during_start_up_exits_at_once_in_one_line(name, tmp_path, cach
     for delay in (0.0, 0.5):
         run = tmp_path / f"run{delay}"
         process = _start([*TINY_FLAGS, "--out", str(run)], cache)
-        _wait_until_it_catches(process.pid, signal.SIGTERM)
+        _wait_until_it_catches(process, signal.SIGTERM)
         time.sleep(delay)
         process.send_signal(getattr(signal, name))
         _, err = process.communicate(timeout=60)

@@ -121,9 +121,8 @@ def test_two_cli_writers_the_second_is_refused_and_the_first_finishes(tmp_path):
          "--eval-every", "1000", *tiny, "--out", out],
         stderr=subprocess.PIPE, stdout=subprocess.PIPE, text=True, env=env,
     )  # fmt: skip
-    deadline = time.time() + 300
-    while not runlock.is_held(out):
-        assert first.poll() is None and time.time() < deadline, first.communicate()
+    while not runlock.is_held(out):  # no clock: a slow machine only waits longer
+        assert first.poll() is None, first.communicate()
         time.sleep(0.2)
     for args in (["--resume", out], ["--out", out, "--overwrite", *tiny]):
         second = subprocess.run(
