@@ -55,7 +55,9 @@ log = logging.getLogger(__name__)
 SCHEMA_VERSION = 1
 # The TrainState's pytree layout, in the checkpoint fingerprint: 2 = the learning rates in
 # the optimiser states (optax.inject_hyperparams); 3 = the evaluation stream's key
-# (`TrainState.eval_key`). Bump it when the state's leaves change.
+# (`TrainState.eval_key`). Bump it when the meaning of the state's leaves changes; a change
+# of the leaves themselves is caught on restore, which compares the checkpoint's tree with
+# today's leaf by leaf (`_check_same_leaves`).
 STATE_LAYOUT = 3
 # Where evaluation keys come from, recorded in config.json as "eval_stream": 1 = split from
 # the training key at each evaluation (std3-jax 0.1), so `eval_every` changed training;
@@ -716,15 +718,39 @@ class CheckpointStore:
                     f"{fingerprint}); not resuming"
                 )
             try:
+                stored = self._stored_tree(step)
+            except Exception as err:  # noqa: BLE001
+                self._warn_unreadable(step, err)
+                continue
+            dropped = _check_same_leaves(stored, abstract, step, self.directory)
+            try:
                 state = self.manager.restore(
-                    step, args=ocp.args.Composite(state=ocp.args.StandardRestore(abstract))
+                    step, args=ocp.args.Composite(state=ocp.args.StandardRestore(stored))
                 ).state
+                state = _by_path(state, abstract)
                 _check_shapes(state, abstract)
             except Exception as err:  # noqa: BLE001
                 self._warn_unreadable(step, err)
                 continue
+            if dropped and jax.process_index() == 0:
+                print(
+                    f"note: checkpoint {step} holds {len(dropped)} state leaves this version "
+                    f"of std3_jax no longer has ({', '.join(dropped[:3])}"
+                    f"{', …' if len(dropped) > 3 else ''}); resuming without them"
+                )
             return step, _with_empty(state, like)
         return None
+
+    def _stored_tree(self, step: int) -> Any:
+        """The state tree of checkpoint `step` as written (its structure, each leaf an empty
+        host array of the stored shape and dtype), from orbax's metadata alone."""
+        path = os.path.join(self.directory, str(step), "state")
+        with _checkpointer() as checkpointer:
+            stored = checkpointer.metadata(path).item_metadata
+        tree = jax.tree.map(lambda x: np.empty(x.shape, x.dtype), stored.tree)
+        if not jax.tree.leaves(tree):
+            raise ValueError("its state holds no arrays")
+        return tree
 
     def delete_after(self, chunk: int) -> list[int]:
         """Delete the checkpoints of chunks after `chunk` (a resume from `chunk` rewrites
@@ -780,6 +806,52 @@ def _drop_reports_of_abandoned_io() -> None:
         previous(unraisable)
 
     sys.unraisablehook = hook
+
+
+def _leaf_paths(tree: Any) -> dict[str, Any]:
+    """Each leaf of `tree` by its path ("critic_params/params/…"), whatever containers hold
+    it: a dataclass field, a dict key and a tuple index are all one path segment, so a
+    state and the nested dicts orbax writes it as have the same paths."""
+
+    def segment(key: Any) -> str:
+        for attr in ("name", "key", "idx"):
+            if hasattr(key, attr):
+                return str(getattr(key, attr))
+        return str(key)
+
+    flat = jax.tree_util.tree_flatten_with_path(tree)[0]
+    return {"/".join(segment(k) for k in path): leaf for path, leaf in flat}
+
+
+def _check_same_leaves(stored: Any, abstract: Any, step: int, directory: str) -> list[str]:
+    """The leaves of checkpoint `step` that today's state lacks (they are dropped); a
+    `RunDirError` if today's state has a leaf the checkpoint lacks or holds at another shape
+    or dtype. The fingerprint matched, so the run is the same: only the version differs."""
+    have, want = _leaf_paths(stored), _leaf_paths(abstract)
+    lacking = [path for path in want if path not in have]
+    changed = [
+        path
+        for path in want
+        if path in have
+        and (have[path].shape, have[path].dtype) != (want[path].shape, want[path].dtype)
+    ]
+    if lacking or changed:
+        first = lacking[0] if lacking else changed[0]
+        got = "lacks" if lacking else f"holds at {have[first].shape} {have[first].dtype}"
+        raise RunDirError(
+            f"checkpoint {step} in {directory} was written by a version of std3_jax whose "
+            f"training state differs from this one's ({len(lacking)} leaves missing, "
+            f"{len(changed)} of another shape or dtype; it {got} {first}); resume with the "
+            "version that trained it (run.log names it), or train afresh with --overwrite"
+        )
+    return [path for path in have if path not in want]
+
+
+def _by_path(restored: Any, abstract: Any) -> Any:
+    """`restored` (a tree as written) rebuilt in the structure of `abstract`, leaf by path."""
+    leaves = _leaf_paths(restored)
+    paths = _leaf_paths(abstract)
+    return jax.tree.unflatten(jax.tree.structure(abstract), [leaves[path] for path in paths])
 
 
 def _check_shapes(restored: Any, abstract: Any) -> None:

@@ -2,6 +2,7 @@
 the fingerprint included; unreadable ones are moved aside."""
 
 import os
+import re
 
 import jax
 import jax.numpy as jnp
@@ -91,6 +92,63 @@ def test_a_truncated_newest_checkpoint_is_moved_aside(tmp_path):
     assert len(os.listdir(tmp_path / "corrupt")) == 1  # moved, not left in the way
     store.save(2, _state(2.0), "abc")  # the step can be written again
     assert store.restore_latest(jax.eval_shape(_state), "abc")[0] == 2
+
+
+@struct.dataclass
+class _StateWithEntropy:
+    """`_State` with a field that is None for this run: TrainState's `entropy` (SAC's α),
+    added after TD3 runs had written checkpoints without it."""
+
+    weights: jax.Array
+    activations: jax.Array
+    nested: dict
+    entropy: dict | None = None
+
+
+def test_a_checkpoint_written_before_a_new_empty_field_resumes(tmp_path, capsys):
+    """The fault of the first hopper row: a state field added as None (no leaves) made orbax
+    refuse the older checkpoints as another tree, and the resume set them aside as damaged
+    and trained from step 0. Same leaves, same run: it restores, with nothing set aside."""
+    store = _store(tmp_path)
+    store.save(1, _state(1.0), "abc")
+    like = jax.eval_shape(lambda: _StateWithEntropy(**vars(_state())))
+    step, restored = store.restore_latest(like, "abc")
+    assert step == 1 and restored.entropy is None
+    np.testing.assert_array_equal(restored.weights, np.arange(6.0).reshape(2, 3) + 1.0)
+    np.testing.assert_array_equal(restored.nested["count"], [3, 4])
+    assert restored.nested["empty"].shape == (0, 5)
+    assert not (tmp_path / "corrupt").exists() and store.steps() == [1]
+    assert "unreadable" not in capsys.readouterr().out
+
+
+def test_a_leaf_this_version_no_longer_has_is_dropped_with_a_note(tmp_path, capsys):
+    old = _StateWithEntropy(**vars(_state(2.0)), entropy={"log_coef": jnp.zeros(2)})
+    store = _store(tmp_path)
+    store.save(1, old, "abc")
+    step, restored = store.restore_latest(jax.eval_shape(_state), "abc")
+    assert step == 1
+    np.testing.assert_array_equal(restored.weights, np.arange(6.0).reshape(2, 3) + 2.0)
+    assert "entropy/log_coef" in capsys.readouterr().out
+    assert store.steps() == [1]
+
+
+@pytest.mark.parametrize("change", ["added", "reshaped", "retyped"])
+def test_a_checkpoint_lacking_a_leaf_of_this_state_is_refused_and_kept(tmp_path, change):
+    """A leaf today's state has and the checkpoint lacks (or holds at another shape or dtype)
+    cannot be filled in honestly: one line, and the checkpoint stays where it is."""
+    store = _store(tmp_path)
+    store.save(1, _state(), "abc")
+    like = {
+        "added": lambda: _StateWithEntropy(**vars(_state()), entropy={"log_coef": jnp.zeros(2)}),
+        "reshaped": lambda: _state().replace(weights=jnp.zeros((2, 4))),
+        "retyped": lambda: _state().replace(weights=jnp.zeros((2, 3), jnp.int32)),
+    }[change]
+    want = "lacks entropy/log_coef" if change == "added" else "holds at .* weights"
+    with pytest.raises(RunDirError, match="written by a version of std3_jax whose") as err:
+        store.restore_latest(jax.eval_shape(like), "abc")
+    assert re.search(want, str(err.value))
+    assert "\n" not in str(err.value) and "--overwrite" in str(err.value)
+    assert store.steps() == [1] and not (tmp_path / "corrupt").exists()
 
 
 BACKENDS = ["mjx", "generalized", "spring", "positional"]
