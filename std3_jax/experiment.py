@@ -46,6 +46,7 @@ from std3_jax.host_loop import (
 )
 from std3_jax.interrupts import StopFlag, overlapped, wait
 from std3_jax.metrics_file import MetricsCheck
+from std3_jax.programs import ProgramCache
 from std3_jax.provenance import library_versions, machine_info
 from std3_jax.rundir import (
     CHECKPOINT_DIR,
@@ -63,7 +64,7 @@ from std3_jax.rundir import (
 from std3_jax.runlock import RunLock
 from std3_jax.trainer import TrainSetup, TrainState, init, make_setup, train_round
 from std3_jax.variants import Variant, make_hyperparams, parse_variants
-from std3_jax_envs.registry import factory_path
+from std3_jax_envs.registry import factory_path, get_spec
 
 T = TypeVar("T")
 
@@ -319,6 +320,7 @@ def run(
     tensorboard: str | None = None,
     summary_best: int | None = None,
     summary_last_fraction: float | None = None,
+    program_cache: str | None = None,
     **legacy: Any,
 ) -> dict[str, Any]:
     """Train a prepared run: all its runs (variants × sweep points × seeds) in one compiled
@@ -338,6 +340,9 @@ def run(
       tensorboard: also write TensorBoard scalars here (`host_loop.tensorboard_hook`).
       summary_best, summary_last_fraction: B and T_B/T_M of the summary protocol (sec. 5);
         None: the env's default (`summary.default_protocol`).
+      program_cache: a folder to keep the exported training programs in (the CLI's is
+        `runtime.program_cache_dir()`), so that a later process with the same code, versions
+        and config skips tracing them (`programs`); None: trace them in this process.
 
     Returns:
       The summary dict (also written to summary.json).
@@ -376,6 +381,7 @@ def run(
             hooks,
             log or (lambda message: None),
             tensorboard,
+            program_cache,
         )
         protocol = result.get("protocol", {})
         recorded = (protocol.get("best"), protocol.get("last_fraction"))
@@ -500,6 +506,7 @@ def _run(
     extra_hooks: Sequence[Hook],
     log: Callable[[str], None],
     tensorboard: str | None = None,
+    program_cache: str | None = None,
 ) -> dict[str, Any]:
     run_dir, spec, setup = prepared.run_dir, prepared.spec, prepared.setup
     config = spec.config
@@ -511,14 +518,17 @@ def _run(
     sharding = runtime.run_sharding(prepared.layout.devices)
     keys, hparams = initial_inputs(spec)
     keys, hparams = jax.device_put(pad_runs((keys, hparams), prepared.num_padded), sharding)
-    vmapped_init = jax.jit(jax.vmap(lambda k, h: init(setup, k, h)), out_shardings=sharding)
+    programs = _programs(spec, program_cache)
+    init_program = programs.export(
+        "init", jax.vmap(lambda k, h: init(setup, k, h)), (keys, hparams), sharding
+    )
+    init_shapes = init_program.out_shapes
 
     first_chunk, state = 0, None
     if prepared.resume:
         store = run_dir.checkpoints(spec.retention.keep)
         like = jax.tree.map(
-            lambda x: jax.ShapeDtypeStruct((num_runs, *x.shape[1:]), x.dtype),
-            jax.eval_shape(vmapped_init, keys, hparams),
+            lambda x: jax.ShapeDtypeStruct((num_runs, *x.shape[1:]), x.dtype), init_shapes
         )
         check = prepared.metrics or run_dir.check_metrics(spec)
         restored, dropped = _restore_for_resume(run_dir, store, spec, like, check)
@@ -594,12 +604,16 @@ def _run(
         stop.exit_message = _saved_message(run_dir, store, spec)
         if stop.requested:
             raise _stopped(stop, run_dir, store, spec)
-        jitted_round = jax.jit(
-            jax.vmap(lambda s: train_round(setup, s)),
-            in_shardings=sharding,
-            out_shardings=sharding,
-            donate_argnums=0,
-        )
+
+        traced = [] if init_program.stored else ["init"]
+
+        def compile_round() -> Callable[..., Any]:
+            program = programs.export(
+                "round", jax.vmap(lambda s: train_round(setup, s)), (init_shapes,), sharding
+            )
+            traced.extend([] if program.stored else ["round"])
+            return program.compile(sharding, donate_argnums=(0,))
+
         if make_plots and primary:
             plots.preload()  # in a thread, while the programs compile
         if state is None:
@@ -610,16 +624,20 @@ def _run(
                 f"warm-up: {config.warmup_steps} {kind} steps × {num_runs} runs, "
                 "compiling the training program meanwhile …"
             )
-            shapes = jax.eval_shape(vmapped_init, keys, hparams)
             (round_fn, compile_s), state = wait(
                 overlapped,
-                lambda: _timed(lambda: jitted_round.lower(shapes).compile()),
-                lambda: jax.block_until_ready(vmapped_init(keys, hparams)),
+                lambda: _timed(compile_round),
+                lambda: jax.block_until_ready(init_program.compile(sharding)(keys, hparams)),
             )
         else:
             log_line("compiling the training program …")
-            round_fn, compile_s = wait(_timed, lambda: jitted_round.lower(state).compile())
+            round_fn, compile_s = wait(_timed, compile_round)
         log_line(f"compiled in {compile_s:.1f} s")
+        append_log(
+            f"programs: {', '.join(traced)} traced"
+            if traced
+            else "programs: read from the program cache (not traced)"
+        )
         stop.exit_message = None
         hooks: list[Hook] = [check_finite_hook(spec)]
         if primary:
@@ -683,6 +701,15 @@ def _summarize(
         last_fraction=last_fraction,
         sweep=spec.sweep,
     )
+
+
+def _programs(spec: RunSpec, directory: str | None) -> ProgramCache:
+    """Where this run's programs are kept: `directory`, unless its env is a user's own (its
+    code is not in the cache key) or the run is a multi-process job."""
+    env = get_spec(spec.config.env)
+    ours = isinstance(env.factory, str) and env.factory.startswith("std3_jax_envs.")
+    keep = directory if ours and not env.user and jax.process_count() == 1 else None
+    return ProgramCache(keep, {"config": repr(spec.config), "env": repr(env)})
 
 
 def _restore_for_resume(

@@ -113,6 +113,13 @@ def compilation_cache_dir() -> str:
     return os.path.join(root, "std3_jax", "jax")
 
 
+def program_cache_dir() -> str:
+    """Where the CLI keeps exported training programs (`programs`):
+    `$XDG_CACHE_HOME/std3_jax/programs` (or ~/.cache)."""
+    root = os.environ.get("XDG_CACHE_HOME", os.path.expanduser("~/.cache"))
+    return os.path.join(root, "std3_jax", "programs")
+
+
 def enable_compilation_cache(directory: str | None = None) -> None:
     """Persist compiled programs, so a second run (or a resume) starts in seconds."""
     jax.config.update("jax_compilation_cache_dir", directory or compilation_cache_dir())

@@ -400,6 +400,7 @@ def _main(args: argparse.Namespace) -> int:
             tensorboard=(
                 os.path.join(prepared.run_dir.path, "tensorboard") if args.tensorboard else None
             ),
+            program_cache=runtime.program_cache_dir(),
         )
     except experiment.Interrupted as err:
         print(f"\n{err}", file=sys.stderr)
