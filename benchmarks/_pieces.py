@@ -18,7 +18,7 @@ import time
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
-from std3_jax import experiment
+from std3_jax import experiment, runtime
 from std3_jax.config import TrainConfig
 from std3_jax.errors import ConfigError, Std3Error
 from std3_jax.provenance import machine_info
@@ -100,6 +100,7 @@ def train_piece(
         make_plots=False,
         log=lambda line: print(f"{work}: {line}", flush=True),
         hooks=[progress_hook(work, config.total_steps)],
+        program_cache=runtime.program_cache_dir(),  # as the CLI: a resume skips tracing
     )
     return time.time() - start
 

@@ -25,6 +25,7 @@ import json
 import logging
 import os
 import pickle
+import re
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -131,7 +132,8 @@ class ProgramCache:
         payload = {
             **self.context,
             "program": name,
-            "tree": str(tree),
+            # Static fields print their objects' addresses (mjx's contact arrays): not a key.
+            "tree": re.sub(r" at 0x[0-9a-fA-F]+", "", str(tree)),
             "args": [f"{leaf.shape}{leaf.dtype}" for leaf in leaves],
             "sharding": repr(sharding),
         }

@@ -60,6 +60,43 @@ def test_the_key_changes_with_the_context_and_the_argument_shapes(tmp_path):
     assert len(os.listdir(tmp_path)) == 3
 
 
+class _Contacts:
+    """A static field compared by value whose repr names its address, as mjx's contact
+    arrays (`_NumPyArrayHashWrapper`) are."""
+
+    def __init__(self, ids: tuple[int, ...]) -> None:
+        self.ids = ids
+
+    def __eq__(self, other: object) -> bool:
+        return isinstance(other, _Contacts) and other.ids == self.ids
+
+    def __hash__(self) -> int:
+        return hash(self.ids)
+
+
+@struct.dataclass
+class _WithStatic:
+    weights: jax.Array
+    contacts: _Contacts = struct.field(pytree_node=False)
+
+
+def test_a_static_field_s_address_is_not_part_of_the_key(tmp_path):
+    traces: list[int] = []
+
+    def step(state: _WithStatic) -> _WithStatic:
+        traces.append(1)
+        return state.replace(weights=state.weights * 2.0)
+
+    for _ in range(2):  # a new object each time, as in a new process
+        state = _WithStatic(jnp.ones(3), _Contacts((1, 2)))
+        assert " at 0x" in str(jax.tree.structure(state))
+        program = ProgramCache(str(tmp_path), {}).export("step", step, (state,))
+    assert program.stored and len(traces) == 1
+    out = program.compile()(state)
+    assert out.contacts == _Contacts((1, 2))
+    np.testing.assert_array_equal(np.asarray(out.weights), [2.0, 2.0, 2.0])
+
+
 def test_without_a_directory_nothing_is_stored(tmp_path):
     traces: list[int] = []
     for _ in range(2):
