@@ -111,6 +111,32 @@ class Program:
         return call
 
 
+@dataclasses.dataclass(frozen=True)
+class TracedProgram:
+    """A program `jax.export` cannot hold (a host callback, a custom call without a
+    stability guarantee, as a user's env may have): traced and compiled directly, in every
+    process, with the same interface as `Program`."""
+
+    fn: Callable[..., Any]
+    args: tuple[Any, ...]
+    stored: bool = False
+
+    @property
+    def out_shapes(self) -> Any:
+        return jax.eval_shape(self.fn, *self.args)
+
+    def compile(
+        self, sharding: Any = None, donate_argnums: Sequence[int] = ()
+    ) -> Callable[..., Any]:
+        jitted = jax.jit(
+            self.fn,
+            in_shardings=sharding,
+            out_shardings=sharding,
+            donate_argnums=tuple(donate_argnums),
+        )
+        return jitted.lower(*self.args).compile()
+
+
 class ProgramCache:
     """Exported programs under `directory` (None: export without storing), keyed by
     `context` (what the programs depend on beyond their arguments: the config, the env)."""
@@ -142,7 +168,7 @@ class ProgramCache:
 
     def export(
         self, name: str, fn: Callable[..., Any], args: Sequence[Any], sharding: Any = None
-    ) -> Program:
+    ) -> Program | TracedProgram:
         """`fn(*args)` as a Program: read from the cache, or traced, exported and stored.
         `args` may be arrays or `jax.ShapeDtypeStruct`s; only their shapes are used."""
         leaves, in_tree = jax.tree.flatten(tuple(args))
@@ -161,7 +187,11 @@ class ProgramCache:
             return out
 
         jitted = jax.jit(flat, in_shardings=sharding, out_shardings=sharding)
-        exported = export.export(jitted)(*abstract)
+        try:
+            exported = export.export(jitted)(*abstract)
+        except (ValueError, NotImplementedError) as err:  # what export cannot serialise
+            log.info("program %s is traced in each process: %s", name, err)
+            return TracedProgram(fn, jax.tree.unflatten(in_tree, abstract))
         program = Program(exported, in_tree, out_trees[-1], stored=False)
         if path is not None:
             _write(path, program)

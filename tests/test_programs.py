@@ -8,10 +8,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from _suite import TINY
 from flax import struct
 
 from std3_jax import experiment
-from std3_jax.config import TrainConfig
 from std3_jax.programs import ProgramCache
 
 
@@ -115,18 +115,6 @@ def test_a_damaged_entry_is_exported_again_and_replaced(tmp_path):
     assert ProgramCache(str(tmp_path), {}).export("step", _counted(traces), _args()).stored
 
 
-TINY = TrainConfig(
-    total_steps=300,
-    warmup_steps=100,
-    eval_every=100,
-    eval_episodes=1,
-    buffer_size=300,
-    batch_size=16,
-    actor_hidden=(8,),
-    critic_hidden=(8,),
-)
-
-
 def _train(out: str, cache: str) -> None:
     prepared = experiment.prepare(TINY, "td3,std3_c_lin", 2, out)
     experiment.run(prepared, progress=False, make_plots=False, program_cache=cache)
@@ -154,3 +142,19 @@ def test_a_users_own_env_is_not_stored():
 
     assert experiment._programs(spec("std3_jax_envs.pendulum:Pendulum"), "d").directory is None
     assert experiment._programs(spec("pendulum"), "d").directory == "d"
+
+
+def test_a_program_export_cannot_hold_is_traced_in_each_process(tmp_path):
+    """A host callback (as a user's env may have) has no serialisable form: the program is
+    traced and compiled directly, with the same interface, and nothing is stored."""
+
+    def with_callback(x: jax.Array) -> jax.Array:
+        host = jax.pure_callback(
+            lambda v: np.asarray(v) * 3.0, jax.ShapeDtypeStruct(x.shape, x.dtype), x
+        )
+        return host + 1.0
+
+    program = ProgramCache(str(tmp_path), {}).export("callback", with_callback, (jnp.ones(2),))
+    assert not program.stored and not list(tmp_path.iterdir())
+    assert program.out_shapes == jax.ShapeDtypeStruct((2,), jnp.float32)
+    np.testing.assert_array_equal(np.asarray(program.compile()(jnp.ones(2))), [4.0, 4.0])
