@@ -812,15 +812,8 @@ def _leaf_paths(tree: Any) -> dict[str, Any]:
     """Each leaf of `tree` by its path ("critic_params/params/…"), whatever containers hold
     it: a dataclass field, a dict key and a tuple index are all one path segment, so a
     state and the nested dicts orbax writes it as have the same paths."""
-
-    def segment(key: Any) -> str:
-        for attr in ("name", "key", "idx"):
-            if hasattr(key, attr):
-                return str(getattr(key, attr))
-        return str(key)
-
     flat = jax.tree_util.tree_flatten_with_path(tree)[0]
-    return {"/".join(segment(k) for k in path): leaf for path, leaf in flat}
+    return {jax.tree_util.keystr(path, simple=True, separator="/"): leaf for path, leaf in flat}
 
 
 def _check_same_leaves(stored: Any, abstract: Any, step: int, directory: str) -> list[str]:
