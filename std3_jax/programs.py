@@ -143,14 +143,20 @@ class ProgramCache:
 
     def __init__(self, directory: str | None, context: dict[str, Any]) -> None:
         self.directory = directory
-        self.context = {
+        self._context = context
+
+    @functools.cached_property
+    def context(self) -> dict[str, Any]:
+        """Everything the key holds besides the program's own arguments; computed only for
+        a cache that stores (the source digest reads every file of both packages)."""
+        return {
             "format": FORMAT,
             "source": source_digest(),
             "versions": library_versions(),
             "jax": _jax_settings(),
             "devices": [d.device_kind for d in jax.devices()],
             "processes": jax.process_count(),
-            **context,
+            **self._context,
         }
 
     def key(self, name: str, args: Any, sharding: Any) -> str:

@@ -107,17 +107,21 @@ def use_xla_cpu_flags() -> None:
         os.environ["XLA_FLAGS"] = " ".join([*flags, *added])
 
 
+def _cache_dir(name: str) -> str:
+    """`$XDG_CACHE_HOME/std3_jax/NAME` (or ~/.cache/std3_jax/NAME)."""
+    root = os.environ.get("XDG_CACHE_HOME", os.path.expanduser("~/.cache"))
+    return os.path.join(root, "std3_jax", name)
+
+
 def compilation_cache_dir() -> str:
     """Where compiled programs persist: `$XDG_CACHE_HOME/std3_jax/jax` (or ~/.cache)."""
-    root = os.environ.get("XDG_CACHE_HOME", os.path.expanduser("~/.cache"))
-    return os.path.join(root, "std3_jax", "jax")
+    return _cache_dir("jax")
 
 
 def program_cache_dir() -> str:
     """Where the CLI keeps exported training programs (`programs`):
     `$XDG_CACHE_HOME/std3_jax/programs` (or ~/.cache)."""
-    root = os.environ.get("XDG_CACHE_HOME", os.path.expanduser("~/.cache"))
-    return os.path.join(root, "std3_jax", "programs")
+    return _cache_dir("programs")
 
 
 def enable_compilation_cache(directory: str | None = None) -> None:
