@@ -16,7 +16,6 @@ own env (its code is not in the key) and a multi-process job export without stor
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 import functools
 import hashlib
@@ -33,6 +32,7 @@ import jax
 from jax import export
 
 from std3_jax.provenance import library_versions
+from std3_jax.rundir import write_atomic
 
 log = logging.getLogger(__name__)
 
@@ -222,14 +222,9 @@ def _read(path: str, in_tree: Any, abstract: list[jax.ShapeDtypeStruct]) -> Prog
 
 def _write(path: str, program: Program) -> None:
     """Store `program` at `path` atomically; a cache that cannot be written is skipped."""
-    payload = (program.exported.serialize(), program.in_tree, program.out_tree)
-    temporary = f"{path}.{os.getpid()}.tmp"
     try:
+        blob = pickle.dumps((program.exported.serialize(), program.in_tree, program.out_tree))
         os.makedirs(os.path.dirname(path), exist_ok=True)
-        with open(temporary, "wb") as f:
-            pickle.dump(payload, f)
-        os.replace(temporary, path)
+        write_atomic(path, blob)
     except (OSError, pickle.PicklingError, TypeError, AttributeError) as err:
         log.info("program cache entry %s not written (%s)", path, err)
-        with contextlib.suppress(OSError):
-            os.remove(temporary)

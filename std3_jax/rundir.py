@@ -369,13 +369,13 @@ def _migrate_v0(values: dict[str, Any], variants: Sequence[Variant]) -> dict[str
 _TMP_SUFFIX = re.compile(r"\.tmp-\d+$")
 
 
-def write_atomic(path: str, text: str) -> None:
-    """Write `text` to `path` through a temporary file (`PATH.tmp-PID`) and a rename: never
-    half written. A failed write removes its temporary file; one left by a killed process
-    is recognised by `is_temporary` and removed by the next writer."""
+def write_atomic(path: str, text: str | bytes) -> None:
+    """Write `text` (or bytes) to `path` through a temporary file (`PATH.tmp-PID`) and a
+    rename: never half written. A failed write removes its temporary file; one left by a
+    killed process is recognised by `is_temporary` and removed by the next writer."""
     tmp = f"{path}.tmp-{os.getpid()}"
     try:
-        with open(tmp, "w", newline="") as f:
+        with open(tmp, "wb") if isinstance(text, bytes) else open(tmp, "w", newline="") as f:
             f.write(text)
             f.flush()
             os.fsync(f.fileno())
